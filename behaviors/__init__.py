@@ -1,0 +1,1 @@
+"""microcell behaviors package."""

@@ -1,0 +1,1 @@
+"""microcell cell package."""
