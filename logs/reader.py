@@ -1,0 +1,234 @@
+"""Reading a microcell log back: every decodable message in order, metadata, attachments.
+
+A log from a crashed run is the one most worth reading, so nothing here gives up on a damaged
+file: what can be decoded is returned, `truncated` says the file was cut short and `problems`
+says what was lost. Only a file that is not an MCAP log at all (empty, foreign, missing) raises
+`LogError`, with a message that names the file.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import mmap
+import os
+from collections.abc import Iterable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from typing import IO, Any
+
+from mcap.records import Attachment, Channel, Message, Metadata, Schema
+
+from logs.scan import MAGIC, ScanReport, scan
+
+LogSource = str | os.PathLike[str] | bytes | bytearray | IO[bytes]
+
+# Beyond this many undecodable messages the rest are only counted, so `problems` stays readable.
+MAX_MESSAGE_PROBLEMS = 20
+
+
+class LogError(ValueError):
+    """The file is not a readable MCAP log at all (missing, empty, foreign)."""
+
+
+@dataclass(frozen=True, slots=True)
+class LogMessage:
+    """One decoded message: its topic, log time (integer ns) and JSON payload."""
+
+    topic: str
+    log_time_ns: int
+    payload: dict[str, Any]
+
+
+@dataclass(frozen=True, slots=True)
+class LogAttachment:
+    """A file attached to the log (e.g. the run's config.toml)."""
+
+    name: str
+    media_type: str
+    data: bytes
+    log_time_ns: int
+
+
+@dataclass
+class LogContents:
+    """What a log holds. `messages` are in file (write) order."""
+
+    source: str
+    messages: list[LogMessage] = field(default_factory=list)
+    metadata: dict[str, dict[str, str]] = field(default_factory=dict)
+    attachments: list[LogAttachment] = field(default_factory=list)
+    schemas: dict[str, tuple[str, dict[str, Any]]] = field(default_factory=dict)  # topic -> (name, schema)
+    truncated: bool = False
+    problems: list[str] = field(default_factory=list)
+    indexed: bool = False
+    profile: str = ""
+    _by_topic: dict[str, list[LogMessage]] | None = field(default=None, repr=False, compare=False)
+
+    def _index(self) -> dict[str, list[LogMessage]]:
+        if self._by_topic is None:
+            by_topic: dict[str, list[LogMessage]] = {}
+            for message in self.messages:
+                by_topic.setdefault(message.topic, []).append(message)
+            self._by_topic = by_topic
+        return self._by_topic
+
+    def iter(self, *topics: str) -> Iterator[LogMessage]:
+        """The messages of the given topics (all messages if none given), in file order."""
+        if not topics:
+            return iter(self.messages)
+        if len(topics) == 1:
+            return iter(self._index().get(topics[0], []))
+        wanted = set(topics)
+        return (m for m in self.messages if m.topic in wanted)
+
+    def payloads(self, topic: str) -> list[dict[str, Any]]:
+        """The payloads of one topic, in file order."""
+        return [m.payload for m in self._index().get(topic, [])]
+
+    def last(self, topic: str) -> dict[str, Any] | None:
+        """The last payload of a topic, or None if it has none."""
+        messages = self._index().get(topic)
+        return messages[-1].payload if messages else None
+
+    @property
+    def topics(self) -> dict[str, int]:
+        """Message count per topic."""
+        return {topic: len(messages) for topic, messages in self._index().items()}
+
+    def attachment(self, name: str) -> LogAttachment | None:
+        """The attachment called `name`, or None."""
+        return next((a for a in self.attachments if a.name == name), None)
+
+
+def _source_name(source: LogSource) -> str:
+    if isinstance(source, (str, os.PathLike)):
+        return os.fspath(source)
+    if isinstance(source, (bytes, bytearray)):
+        return "<bytes>"
+    return str(getattr(source, "name", "<stream>"))
+
+
+@contextmanager
+def open_log_bytes(source: LogSource) -> Iterator[bytes]:
+    """The bytes of a log (a read-only map for files), checked to start like an MCAP; LogError if not."""
+    name = _source_name(source)
+    if isinstance(source, (str, os.PathLike)):
+        try:
+            with open(source, "rb") as file:
+                size = os.fstat(file.fileno()).st_size
+                if size == 0:
+                    raise LogError(f"{name}: the file is empty (0 bytes), not an MCAP log")
+                # A map, not a read: a topic-filtered read of an indexed log touches only its chunks.
+                with mmap.mmap(file.fileno(), 0, access=mmap.ACCESS_READ) as mapped:
+                    _check_magic(name, mapped[: len(MAGIC)], size)
+                    yield mapped  # type: ignore[misc]  # an mmap slices to bytes like bytes does
+        except OSError as exc:
+            raise LogError(f"{name}: cannot read the file: {exc.strerror or exc}") from exc
+        return
+    if isinstance(source, (bytes, bytearray)):
+        data = bytes(source)
+    else:
+        data = source.read()
+        if isinstance(source, io.IOBase) and source.seekable():
+            source.seek(0)
+    if not data:
+        raise LogError(f"{name}: the data is empty (0 bytes), not an MCAP log")
+    _check_magic(name, data[: len(MAGIC)], len(data))
+    yield data
+
+
+def _check_magic(name: str, head: bytes, size: int) -> None:
+    """LogError unless `head` is the MCAP magic, or the start of it in a file cut that short."""
+    if head == MAGIC or (size < len(MAGIC) and MAGIC.startswith(head)):
+        return
+    raise LogError(f"{name}: not an MCAP file (it starts with {head!r}, an MCAP log with {MAGIC!r})")
+
+
+def read_log(source: LogSource, *, topics: Iterable[str] | None = None) -> LogContents:
+    """Read a microcell MCAP log: messages (only of `topics`, if given), metadata, attachments.
+
+    Copes with truncated and damaged files (see `LogContents.truncated` and `.problems`); raises
+    LogError, naming the file, only if it is missing, empty or not an MCAP file.
+    """
+    wanted = None if topics is None else frozenset(topics)
+    contents = LogContents(source=_source_name(source))
+    with open_log_bytes(source) as buf:
+        report = ScanReport()
+        if len(buf) < len(MAGIC):
+            report.truncated_at = len(buf)
+            report.problems.append(f"the file is cut inside the MCAP magic ({len(buf)} bytes)")
+        else:
+            _collect(scan(buf, report, wanted_channel=_wanted(wanted)), contents, wanted)
+        _check_count(report, contents, wanted)
+    contents.indexed = report.indexed
+    contents.profile = report.profile
+    contents.truncated = report.truncated_at is not None
+    contents.problems[:0] = report.problems
+    return contents
+
+
+def _wanted(wanted: frozenset[str] | None) -> Any:
+    if wanted is None:
+        return None
+    return lambda channel: channel.topic in wanted
+
+
+def _collect(records: Iterable[Any], contents: LogContents, wanted: frozenset[str] | None) -> None:
+    """Decode the scanned records into `contents`."""
+    schemas: dict[int, Schema] = {}
+    channels: dict[int, Channel] = {}
+    undecodable = 0
+    for record in records:
+        if isinstance(record, Message):
+            channel = channels.get(record.channel_id)
+            if channel is None:
+                undecodable += 1
+                _problem(contents, undecodable, f"message on unknown channel {record.channel_id}")
+                continue
+            if wanted is not None and channel.topic not in wanted:
+                continue
+            try:
+                payload = json.loads(record.data)
+                if not isinstance(payload, dict):
+                    raise ValueError(f"a JSON {type(payload).__name__}, not an object")
+            except ValueError as exc:
+                undecodable += 1
+                _problem(contents, undecodable, f"undecodable message on {channel.topic}: {exc}")
+                continue
+            contents.messages.append(LogMessage(channel.topic, record.log_time, payload))
+        elif isinstance(record, Channel):
+            channels.setdefault(record.id, record)
+            schema = schemas.get(record.schema_id)
+            if schema is not None and record.topic not in contents.schemas:
+                contents.schemas[record.topic] = (schema.name, _schema_dict(schema))
+        elif isinstance(record, Schema):
+            schemas.setdefault(record.id, record)
+        elif isinstance(record, Metadata):
+            contents.metadata[record.name] = dict(record.metadata)
+        elif isinstance(record, Attachment):
+            contents.attachments.append(
+                LogAttachment(record.name, record.media_type, bytes(record.data), record.log_time)
+            )
+    if undecodable > MAX_MESSAGE_PROBLEMS:
+        contents.problems.append(f"{undecodable} undecodable messages in all")
+
+
+def _schema_dict(schema: Schema) -> dict[str, Any]:
+    try:
+        parsed = json.loads(schema.data) if schema.encoding == "jsonschema" else {}
+    except ValueError:
+        return {}
+    return parsed if isinstance(parsed, dict) else {}
+
+
+def _problem(contents: LogContents, count: int, text: str) -> None:
+    if count <= MAX_MESSAGE_PROBLEMS:
+        contents.problems.append(text)
+
+
+def _check_count(report: ScanReport, contents: LogContents, wanted: frozenset[str] | None) -> None:
+    """Compare the messages read with the count the file's statistics promise."""
+    expected = report.message_count_expected
+    if wanted is None and expected is not None and expected != len(contents.messages):
+        report.problems.append(f"read {len(contents.messages)} messages of the {expected} the log holds")
