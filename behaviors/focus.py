@@ -1,0 +1,89 @@
+"""Autofocus of the top view: a coarse then a fine sweep of W1's z, scored by a focus measure."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+from py_trees.common import Status
+
+from behaviors.leaf import CellLeaf
+from perception import focus
+
+CenterFn = Callable[[CellLeaf], float]
+
+
+class Autofocus(CellLeaf):
+    """Sweep W1 z around `center(leaf)` (mm), score each C1 frame, and end at the sub-step peak.
+
+    Two passes: `half_range_mm` at `step_mm`, then +-1.5 steps at step/4 around the coarse peak.
+    Writes the focused z (mm) to `out_key`. FAILURE `focus_not_found` when the peak is not significant.
+    """
+
+    def __init__(self, name: str, center: CenterFn, out_key: str, *, half_range_mm: float,
+                 step_mm: float, method: str = "tenengrad", min_significance: float = 3.0,
+                 reads: tuple[str, ...] = ()) -> None:
+        super().__init__(name, reads=reads, writes=(out_key,))
+        self.center = center
+        self.out_key = out_key
+        self.half_range_mm = half_range_mm
+        self.step_mm = step_mm
+        self.method = method
+        self.min_significance = min_significance
+
+    def initialise(self) -> None:
+        super().initialise()
+        z0 = self.center(self)
+        self._plan = list(np.arange(z0 - self.half_range_mm, z0 + self.half_range_mm + 1e-9, self.step_mm))
+        self._pass = 1
+        self._z: list[float] = []
+        self._scores: list[float] = []
+        self._final_z: float | None = None
+        self._next_sample()
+
+    def _next_sample(self) -> None:
+        z = self._plan[len(self._z)]
+        self.ctx.devices.w1.move_to({"z": float(z)})
+        self._phase = "moving"
+
+    def update(self) -> Status:
+        w1, c1 = self.ctx.devices.w1, self.ctx.devices.c1
+        if w1.is_moving():
+            return Status.RUNNING
+        if self._final_z is not None:
+            return Status.SUCCESS
+        if self._phase == "moving":
+            c1.trigger()
+            self._phase = "exposing"
+            return Status.RUNNING
+        if not c1.frame_ready():
+            return Status.RUNNING
+        frame = c1.read_frame()
+        self.ctx.emit_frame("c1", frame.image, False, "")
+        self._z.append(w1.position()["z"])
+        self._scores.append(focus.measure(frame.image, self.method))
+        if len(self._z) < len(self._plan):
+            self._next_sample()
+            return Status.RUNNING
+        return self._finish_pass()
+
+    def _finish_pass(self) -> Status:
+        found = focus.peak(np.asarray(self._z), np.asarray(self._scores))
+        self.perception("focus", found.significance >= self.min_significance, "",
+                        {"z_mm": found.z_mm, "pass": self._pass, "samples": len(self._z)},
+                        {"significance": found.significance})
+        if self._pass == 1 and found.significance < self.min_significance:
+            return self.fail("focus_not_found",
+                             f"focus peak significance {found.significance:.1f} < {self.min_significance}")
+        if self._pass == 1:
+            fine = self.step_mm / 4.0
+            self._plan = list(np.arange(found.z_mm - 1.5 * self.step_mm, found.z_mm + 1.5 * self.step_mm + 1e-9,
+                                        fine))
+            self._pass, self._z, self._scores = 2, [], []
+            self._next_sample()
+            return Status.RUNNING
+        self._final_z = float(found.z_mm)
+        self.set(self.out_key, self._final_z)
+        self.ctx.devices.w1.move_to({"z": self._final_z})
+        self.feedback_message = f"in focus at z = {self._final_z:.4f} mm"
+        return Status.RUNNING

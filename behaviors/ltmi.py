@@ -1,0 +1,59 @@
+"""LTMI leaf: guide the laser spot to a point with W1 (eqs 1-2), take one reading, give its 3-D point."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+from py_trees.common import Status
+
+from behaviors.geometry import ltmi_w1_target_mm
+from behaviors.leaf import CellLeaf
+
+PointFn = Callable[[CellLeaf, int], tuple[float, float]]
+
+
+class MeasureLtmiPoint(CellLeaf):
+    """Measure the surface point under world x, y = `point(leaf, attempt)` (mm); write (x, y, z) mm.
+
+    `attempt` counts the tries since the last success, so a Retry probes a nearby point (a stain or a
+    dropout at the first place does not stop the measurement). FAILURE `ltmi_no_reading`.
+    """
+
+    def __init__(self, name: str, point: PointFn, out_key: str, *, reads: tuple[str, ...] = ()) -> None:
+        super().__init__(name, reads=reads, writes=(out_key,))
+        self.point = point
+        self.out_key = out_key
+        self.attempt = 0
+
+    def initialise(self) -> None:
+        super().initialise()
+        self._target = self.point(self, self.attempt)
+        x, y = ltmi_w1_target_mm(self._target, self.ctx.calibration)
+        self.command("w1", "move_to", x=x, y=y)
+        self.ctx.devices.w1.move_to({"x": x, "y": y})
+        self._triggered = False
+
+    def update(self) -> Status:
+        ltmi = self.ctx.devices.ltmi
+        if self.ctx.devices.w1.is_moving():
+            return Status.RUNNING
+        if not self._triggered:
+            ltmi.trigger()
+            self._triggered = True
+            return Status.RUNNING
+        if not ltmi.reading_ready():
+            return Status.RUNNING
+        reading = ltmi.read()
+        w1 = self.ctx.devices.w1.position()
+        dx, dy = self.ctx.calibration.ltmi_offset_mm
+        self.ctx.emit("/device", {"device": "ltmi", "command": "reading",
+                                  "args": {"height_mm": reading.height_mm, "reason": reading.reason,
+                                           "w1": w1}})
+        if reading.height_mm is None:
+            self.attempt += 1
+            return self.fail("ltmi_no_reading", f"no reading at {self._target} ({reading.reason})")
+        self.attempt = 0
+        point = (w1["x"] + dx, w1["y"] + dy, w1["z"] + reading.height_mm)
+        self.set(self.out_key, point)
+        self.feedback_message = f"z = {point[2]:.4f} mm"
+        return Status.SUCCESS

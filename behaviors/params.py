@@ -1,0 +1,82 @@
+"""Validated parameters of the controllers and of the process (Table I of the paper, SPEC.md section 1)."""
+
+from __future__ import annotations
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+_STRICT = ConfigDict(extra="forbid", frozen=True)
+
+
+class ServoParams(BaseModel):
+    """One incremental PI/PID servo: gains (dimensionless), control period (s), settle rule."""
+
+    model_config = _STRICT
+
+    kp: float = Field(ge=0.0)
+    ki: float = Field(gt=0.0)
+    kd: float = Field(default=0.0, ge=0.0)
+    period_s: float = Field(gt=0.0, le=60.0)
+    tolerance: float = Field(gt=0.0, description="error bound, in the unit of the servo (deg or um)")
+    n_settle: int = Field(default=5, ge=1, le=100, description="n_T: consecutive periods inside tolerance")
+    max_periods: int = Field(default=80, ge=1, le=10_000)
+    max_step: float = Field(gt=0.0, description="largest command step per period (deg or um)")
+
+
+def _attitude() -> ServoParams:
+    return ServoParams(kp=0.08, ki=0.35, period_s=0.8, tolerance=0.02, max_step=0.5)
+
+
+def _centre() -> ServoParams:
+    return ServoParams(kp=0.05, ki=0.38, period_s=0.9, tolerance=0.6, max_step=40.0)
+
+
+def _depth() -> ServoParams:
+    return ServoParams(kp=0.09, ki=0.29, kd=0.04, period_s=1.1, tolerance=0.5, max_step=20.0)
+
+
+class ControlParams(BaseModel):
+    """Controllers I (attitude, deg), II (centre, um) and III (depth, um) with Table I's gains."""
+
+    model_config = _STRICT
+
+    attitude: ServoParams = Field(default_factory=_attitude)
+    centre: ServoParams = Field(default_factory=_centre)
+    depth: ServoParams = Field(default_factory=_depth)
+
+
+class ProcessParams(BaseModel):
+    """Geometry of the parts and the process choices of the tree (mm unless named)."""
+
+    model_config = _STRICT
+
+    a_inner_radius_mm: float = Field(default=0.5, gt=0.0)
+    a_outer_radius_mm: float = Field(default=1.5, gt=0.0)
+    a_thickness_mm: float = Field(default=0.030, gt=0.0)
+    b_hole_radius_mm: float = Field(default=0.5, gt=0.0)
+    b_counterbore_radius_mm: float = Field(default=1.525, gt=0.0)
+    b_counterbore_depth_mm: float = Field(default=0.060, gt=0.0)
+    glue_gap_um: float = Field(default=10.0, gt=0.0)
+    guide_distance_mm: float = Field(default=1.0, gt=0.0, description="d of eqs (1)-(2)")
+    approach_clearance_um: float = Field(
+        default=20.0, gt=0.0, description="A's lower surface above B's top surface after coarse z"
+    )
+    min_gap_um: float = Field(default=3.0, gt=0.0, description="depth servo never commands a smaller gap")
+    focus_half_range_mm: float = Field(default=0.08, gt=0.0)
+    focus_step_mm: float = Field(default=0.01, gt=0.0)
+    ltmi_retries: int = Field(default=3, ge=1, le=20)
+    servo_retries: int = Field(default=2, ge=1, le=10)
+    reacquire_budget: int = Field(default=2, ge=0, le=20, description="re-acquisitions before fallback")
+    fallback_min_inlier_share: float = Field(default=0.6, gt=0.0, le=1.0)
+    cure_time_s: float = Field(default=10.5, gt=0.0)
+    lift_clear_mm: float = Field(default=1.0, gt=0.0)
+
+    @model_validator(mode="after")
+    def _check_geometry(self) -> ProcessParams:
+        if not self.a_inner_radius_mm < self.guide_distance_mm < self.a_outer_radius_mm:
+            raise ValueError(
+                f"guide_distance_mm must lie between A's radii "
+                f"({self.a_inner_radius_mm}, {self.a_outer_radius_mm}), got {self.guide_distance_mm}"
+            )
+        if self.a_outer_radius_mm >= self.b_counterbore_radius_mm:
+            raise ValueError("A's outer radius must be smaller than B's counterbore radius")
+        return self

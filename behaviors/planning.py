@@ -1,0 +1,104 @@
+"""Targets computed from measurements (instant leaves and target functions): planes, depths, moves."""
+
+from __future__ import annotations
+
+import numpy as np
+from py_trees.common import Status
+
+from behaviors.leaf import CellLeaf
+from behaviors.servo import Servo
+
+
+def plane_z_mm(point: tuple[float, float, float], normal: tuple[float, float, float],
+               xy_mm: tuple[float, float]) -> float:
+    """z (mm) at `xy_mm` of the plane through `point` with unit `normal` (n_z > 0)."""
+    n = np.asarray(normal, dtype=float)
+    return float(point[2] - (n[0] * (xy_mm[0] - point[0]) + n[1] * (xy_mm[1] - point[1])) / n[2])
+
+
+class ComputeAPlane(CellLeaf):
+    """A's upper-surface height (mm) at its inner-circle centre, from P1..P3 and its normal."""
+
+    def __init__(self, name: str) -> None:
+        super().__init__(name, reads=("a/p2", "a/normal", "a/center_mm"), writes=("a/top_center_z_mm",))
+
+    def update(self) -> Status:
+        z = plane_z_mm(self.get("a/p2"), self.get("a/normal"), self.get("a/center_mm"))
+        self.set("a/top_center_z_mm", z)
+        return Status.SUCCESS
+
+
+class ComputeBFloor(CellLeaf):
+    """B's counterbore floor height (mm) at B's centre; B is parallel to A after Stage I."""
+
+    def __init__(self, name: str) -> None:
+        super().__init__(name, reads=("b/floor_point", "a/normal", "b/center_mm"),
+                         writes=("b/floor_center_z_mm",))
+
+    def update(self) -> Status:
+        z = plane_z_mm(self.get("b/floor_point"), self.get("a/normal"), self.get("b/center_mm"))
+        self.set("b/floor_center_z_mm", z)
+        return Status.SUCCESS
+
+
+class ComputeDepthTarget(CellLeaf):
+    """Target height (mm) of A's upper surface at the LTMI point: B's floor there + d_A + glue gap."""
+
+    def __init__(self, name: str) -> None:
+        super().__init__(name, reads=("depth/a_point", "b/floor_point", "a/normal"),
+                         writes=("depth/target_z_mm", "depth/point_xy"))
+
+    def update(self) -> Status:
+        a_point = self.get("depth/a_point")
+        floor_z = plane_z_mm(self.get("b/floor_point"), self.get("a/normal"), (a_point[0], a_point[1]))
+        process = self.ctx.process
+        target = floor_z + process.a_thickness_mm + process.glue_gap_um / 1000.0
+        self.set("depth/target_z_mm", target)
+        self.set("depth/point_xy", (a_point[0], a_point[1]))
+        self.feedback_message = f"target {target:.4f} mm, now {(a_point[2] - target) * 1000:+.1f} um"
+        return Status.SUCCESS
+
+
+class RecordPosition(CellLeaf):
+    """Write a stage's current position {axis: value} to a blackboard key (to come back to it)."""
+
+    def __init__(self, name: str, stage: str, key: str) -> None:
+        super().__init__(name, writes=(key,))
+        self.stage_name, self.key = stage, key
+
+    def update(self) -> Status:
+        self.set(self.key, dict(getattr(self.ctx.devices, self.stage_name).position()))
+        return Status.SUCCESS
+
+
+class ReacquireBudget(CellLeaf):
+    """SUCCESS while the servo run has re-acquisitions left (each success spends one); `budget_spent`."""
+
+    def __init__(self, name: str, servo: Servo) -> None:
+        super().__init__(name)
+        self.servo = servo
+
+    def update(self) -> Status:
+        budget = self.ctx.process.reacquire_budget
+        if self.servo.reacquisitions >= budget:
+            return self.fail("budget_spent", f"{self.servo.reacquisitions} of {budget} re-acquisitions spent")
+        self.servo.reacquisitions += 1
+        return Status.SUCCESS
+
+
+class RecordMeasured(CellLeaf):
+    """The controller's own final figures: centre (um), depth (um), attitude (deg) errors."""
+
+    def __init__(self, name: str) -> None:
+        super().__init__(name, reads=("a/center_px", "b/center_px", "depth/error_um", "attitude/error_deg"),
+                         writes=("measured",))
+
+    def update(self) -> Status:
+        um_per_px = self.ctx.calibration.c1_um_per_px
+        centre = (np.asarray(self.get("a/center_px")) - np.asarray(self.get("b/center_px"))) * um_per_px
+        attitude = self.get("attitude/error_deg")
+        measured = {"center_um": float(np.hypot(*centre)), "depth_um": float(self.get("depth/error_um")),
+                    "attitude_deg": float(np.hypot(*attitude))}
+        self.set("measured", measured)
+        self.feedback_message = ", ".join(f"{k} {v:.3f}" for k, v in measured.items())
+        return Status.SUCCESS

@@ -1,0 +1,221 @@
+"""Subtree factories, one per stage of the paper's process (section IV, Fig. 4).
+
+Each returns a plain `Behaviour`; `cell.tree` composes them into the assembly tree.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import py_trees
+from py_trees.composites import Parallel, Selector, Sequence
+from py_trees.decorators import Retry
+
+from behaviors.context import Preparation
+from behaviors.focus import Autofocus
+from behaviors.glue import CheckCured, CureGlue, EnsureVacuumOn, ReleaseVacuum
+from behaviors.imaging import GrabFrame
+from behaviors.leaf import CellLeaf
+from behaviors.ltmi import MeasureLtmiPoint
+from behaviors.measure import ComputeAttitudeTarget, FitACentre, MatchACentre, MeasureBAttitude, MeasureCircle
+from behaviors.motion import MoveStage, from_blackboard, move_by
+from behaviors.params import ControlParams, ProcessParams
+from behaviors.planning import (
+    ComputeAPlane,
+    ComputeBFloor,
+    ComputeDepthTarget,
+    ReacquireBudget,
+    RecordMeasured,
+    RecordPosition,
+)
+from behaviors.servo import ServoLoop, WaitPeriod, pi_servo, pid_servo
+from behaviors.steps import AttitudeStep, CentreStep, DepthStep
+from behaviors.timing import StageTimer
+from perception.attitude import guide_points_mm
+from perception.calibration import CellCalibration
+
+Behaviour = py_trees.behaviour.Behaviour
+PROBE_ROTATION_DEG = 20.0  # a retried LTMI point is probed this much further round the same circle
+
+
+def _guide_point(center_key: str, index: int, d_mm: float):  # type: ignore[no-untyped-def]
+    """Point P_index (1..3) of eqs (1)-(2) around the centre at `center_key`, turned on each retry."""
+
+    def point(leaf: CellLeaf, attempt: int) -> tuple[float, float]:
+        points = guide_points_mm(leaf.get(center_key), d_mm, rotation_deg=PROBE_ROTATION_DEG * attempt)
+        return float(points[index - 1][0]), float(points[index - 1][1])
+
+    return point
+
+
+def _ltmi(name: str, point, out_key: str, reads: tuple[str, ...], retries: int) -> Behaviour:  # type: ignore[no-untyped-def]
+    return Retry(f"Retry[{name}]", MeasureLtmiPoint(name, point, out_key, reads=reads), retries)
+
+
+def _w1_z(leaf: CellLeaf) -> float:
+    return float(leaf.ctx.devices.w1.position()["z"])
+
+
+def measure_a_attitude(prep: Preparation, process: ProcessParams) -> Behaviour:
+    """Stage I, first half: focus on A, find its centre, LTMI at P1..P3, target attitude (eqs 1-7)."""
+    r_in = process.a_inner_radius_mm
+    children: list[Behaviour] = [
+        Autofocus("FocusA", lambda leaf: prep.a_top_z_mm, "a/focus_z_mm",
+                  half_range_mm=process.focus_half_range_mm, step_mm=process.focus_step_mm),
+        GrabFrame("GrabA", "c1", "top/frame"),
+        MeasureCircle("FindACentre", "top/frame", (0.85 * r_in, 1.15 * r_in), "a/center_px_stage1", "a/center_mm"),
+    ]
+    for i in (1, 2, 3):
+        children.append(_ltmi(f"MeasureP{i}", _guide_point("a/center_mm", i, process.guide_distance_mm),
+                              f"a/p{i}", ("a/center_mm",), process.ltmi_retries))
+    children += [ComputeAttitudeTarget("AttitudeTarget"), ComputeAPlane("APlane")]
+    return StageTimer("measure_A", Sequence("MeasureA", memory=True, children=children))
+
+
+def attitude_servo(control: ControlParams, process: ProcessParams, cal: CellCalibration) -> Behaviour:
+    """Stage I, second half: controller I (eq 20) turns B (W5) to A's attitude until settled n_T periods."""
+    servo = pi_servo("attitude", control.attitude, np.asarray(cal.J1), "deg")
+    period = Sequence("AttitudePeriod", memory=True, children=[
+        WaitPeriod("AttitudeTick", servo),
+        Parallel("GrabFrontSide", policy=py_trees.common.ParallelPolicy.SuccessOnAll(), children=[
+            GrabFrame("GrabFront", "c2", "front/frame"), GrabFrame("GrabSide", "c3", "side/frame")]),
+        MeasureBAttitude("MeasureBAttitude"),
+        AttitudeStep("AttitudeStep", servo),
+    ])
+    loop = ServoLoop("AttitudeServo", period, servo)
+    return StageTimer("attitude_servo", Retry("Retry[AttitudeServo]", loop, process.servo_retries))
+
+
+def measure_b(prep: Preparation, process: ProcessParams) -> Behaviour:
+    """Stage II, first step: top view over B, focus, B's centre; LTMI on B's counterbore floor (P2')."""
+    r_hole = process.b_hole_radius_mm
+    view_b = {"x": prep.b_center_xy_mm[0], "y": prep.b_center_xy_mm[1], "z": prep.b_floor_z_mm}
+    children: list[Behaviour] = [
+        MoveStage("ViewB", "w1", lambda leaf: dict(view_b)),
+        Autofocus("FocusB", lambda leaf: prep.b_floor_z_mm, "b/focus_z_mm",
+                  half_range_mm=process.focus_half_range_mm, step_mm=process.focus_step_mm),
+        RecordPosition("RememberViewB", "w1", "w1/view_b"),
+        GrabFrame("GrabB", "c1", "top/frame"),
+        MeasureCircle("FindBCentre", "top/frame", (0.85 * r_hole, 1.15 * r_hole), "b/center_px", "b/center_mm"),
+        _ltmi("MeasureBFloor", _guide_point("b/center_mm", 2, process.guide_distance_mm), "b/floor_point",
+              ("b/center_mm",), process.ltmi_retries),
+        ComputeBFloor("BFloor"),
+    ]
+    return StageTimer("measure_B", Sequence("MeasureB", memory=True, children=children))
+
+
+def coarse_alignment(process: ProcessParams) -> Behaviour:
+    """Stage II, coarse: open-loop W4 move in x, y first, then z to the approach height (never z first)."""
+
+    def xy_target(leaf: CellLeaf) -> dict[str, float]:
+        a, b = leaf.get("a/center_mm"), leaf.get("b/center_mm")
+        current = leaf.ctx.devices.w4.target()
+        return {"x": current["x"] + b[0] - a[0], "y": current["y"] + b[1] - a[1]}
+
+    def z_target(leaf: CellLeaf) -> dict[str, float]:
+        a_lower_z = leaf.get("a/top_center_z_mm") - process.a_thickness_mm
+        b_top_z = leaf.get("b/floor_center_z_mm") + process.b_counterbore_depth_mm
+        approach_z = b_top_z + process.approach_clearance_um / 1000.0
+        return {"z": leaf.ctx.devices.w4.target()["z"] + approach_z - a_lower_z}
+
+    reads = ("a/center_mm", "b/center_mm")
+    return StageTimer("coarse", Sequence("Coarse", memory=True, children=[
+        MoveStage("CoarseXY", "w4", xy_target, reads=reads),
+        MoveStage("CoarseZ", "w4", z_target, reads=("a/top_center_z_mm", "b/floor_center_z_mm")),
+    ]))
+
+
+def _approach_focus_z(process: ProcessParams):  # type: ignore[no-untyped-def]
+    def center(leaf: CellLeaf) -> float:
+        b_top = leaf.get("b/floor_center_z_mm") + process.b_counterbore_depth_mm
+        return float(b_top + process.approach_clearance_um / 1000.0 + process.a_thickness_mm)
+
+    return center
+
+
+def refocus(process: ProcessParams) -> Behaviour:
+    """Stage II: top view back over B and refocused on A (now just above B)."""
+    return StageTimer("refocus", Sequence("Refocus", memory=True, children=[
+        MoveStage("ViewAB", "w1", from_blackboard("w1/view_b"), reads=("w1/view_b",)),
+        Autofocus("FocusAB", _approach_focus_z(process), "ab/focus_z_mm", half_range_mm=0.04,
+                  step_mm=process.focus_step_mm, reads=("b/floor_center_z_mm",)),
+    ]))
+
+
+def fine_centre(control: ControlParams, process: ProcessParams, cal: CellCalibration) -> Behaviour:
+    """Stage II, fine centre: controller II (eq 21) on the top-view error of A's inner circle against B's.
+
+    A's centre: template match; if untrusted, re-acquire (refocus, retake, rematch) within a budget; then
+    the robust circle fit. If all fail the period fails and the assembly aborts safely.
+    """
+    servo = pi_servo("centre", control.centre, np.asarray(cal.J2), "um")
+    reacquire = Sequence("Reacquire", memory=True, children=[
+        ReacquireBudget("ReacquireBudget", servo),
+        Autofocus("RefocusAB", _w1_z, "ab/focus_z_mm", half_range_mm=0.02, step_mm=0.01),
+        GrabFrame("RetakeTop", "c1", "top/frame"),
+        MatchACentre("RematchA"),
+    ])
+    measure = Selector("MeasureACentre", memory=True, children=[MatchACentre("MatchA"), reacquire,
+                                                                 FitACentre("FitACentre")])
+    period = Sequence("CentrePeriod", memory=True, children=[
+        WaitPeriod("CentreTick", servo), GrabFrame("GrabAB", "c1", "top/frame"), measure,
+        CentreStep("CentreStep", servo)])
+    loop = ServoLoop("CentreServo", period, servo)
+    return StageTimer("fine_centre", Retry("Retry[CentreServo]", loop, process.servo_retries))
+
+
+def measure_p2_prime(process: ProcessParams) -> Behaviour:
+    """Stage II: LTMI on A's upper surface at P2' (next to B's floor point) and the depth target."""
+
+    def point(leaf: CellLeaf, attempt: int) -> tuple[float, float]:
+        b = leaf.get("b/floor_point")
+        angle = np.deg2rad(PROBE_ROTATION_DEG * attempt)
+        c = leaf.get("b/center_mm")
+        dx, dy = b[0] - c[0], b[1] - c[1]
+        return (float(c[0] + dx * np.cos(angle) - dy * np.sin(angle)),
+                float(c[1] + dx * np.sin(angle) + dy * np.cos(angle)))
+
+    return StageTimer("measure_P2prime", Sequence("MeasureP2Prime", memory=True, children=[
+        _ltmi("MeasureP2Prime", point, "depth/a_point", ("b/floor_point", "b/center_mm"), process.ltmi_retries),
+        ComputeDepthTarget("DepthTarget"),
+    ]))
+
+
+def fine_depth(control: ControlParams, process: ProcessParams) -> Behaviour:
+    """Stage II, fine depth: controller III (eq 22) on the LTMI height of A, no overshoot into contact."""
+    servo = pid_servo("depth", control.depth, "um")
+
+    def same_point(leaf: CellLeaf, attempt: int) -> tuple[float, float]:
+        xy = leaf.get("depth/point_xy")
+        return float(xy[0]), float(xy[1])
+
+    period = Sequence("DepthPeriod", memory=True, children=[
+        WaitPeriod("DepthTick", servo),
+        _ltmi("ReadDepth", same_point, "depth/a_point", ("depth/point_xy",), process.ltmi_retries),
+        DepthStep("DepthStep", servo)])
+    loop = ServoLoop("DepthServo", period, servo)
+    return StageTimer("fine_depth", Retry("Retry[DepthServo]", loop, process.servo_retries))
+
+
+def cure_and_release(process: ProcessParams) -> Behaviour:
+    """Stage III: UV cure, vacuum off only once cured, lift the sucker straight up."""
+    return StageTimer("cure_release", Sequence("CureRelease", memory=True, children=[
+        CureGlue("CureGlue"), CheckCured("CheckCured"), ReleaseVacuum("ReleaseVacuum"),
+        MoveStage("LiftSucker", "w4", move_by("w4", z=process.lift_clear_mm)),
+    ]))
+
+
+def verify(process: ProcessParams) -> Behaviour:
+    """After release: look again with the top view and record the controller's own final errors."""
+    return StageTimer("verify", Sequence("Verify", memory=True, children=[
+        MoveStage("ViewResult", "w1", from_blackboard("w1/view_b"), reads=("w1/view_b",)),
+        Autofocus("FocusResult", _w1_z, "final/focus_z_mm", half_range_mm=0.06, step_mm=0.02),
+        GrabFrame("GrabResult", "c1", "top/frame"),
+        Selector("MeasureResult", memory=True, children=[MatchACentre("MatchResult"),
+                                                         FitACentre("FitResult")]),
+        RecordMeasured("RecordMeasured"),
+    ]))
+
+
+def preparation() -> Behaviour:
+    """Step 0: A held by the vacuum (calibration and preparation are loaded by the runner)."""
+    return StageTimer("preparation", Sequence("Preparation", memory=True, children=[EnsureVacuumOn("HoldA")]))
