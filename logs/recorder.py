@@ -229,6 +229,12 @@ class Recorder:
             if self._owned_file is not None:
                 self._owned_file.close()
 
+    def _simulate_crash(self) -> None:
+        """For tests (logs.testing): stop as a killed process would, leaving the file unfinished."""
+        self._closed = True
+        if self._owned_file is not None:
+            self._owned_file.close()
+
     @property
     def closed(self) -> bool:
         """True once `close()` has run."""

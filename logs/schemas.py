@@ -179,6 +179,10 @@ SIM_TRUTH: JsonSchema = {
         "collisions": {"type": "integer", "minimum": 0},
         "released_uncured": {"type": "boolean"},
         "bonded": {"type": "boolean"},
+        # Poses for the path-of-A plot (paper Fig. 11a); a_rel_b_um wins over the difference of the two.
+        "a_position_um": {"type": "array", "items": NUMBER_OR_NULL, "minItems": 3, "maxItems": 3},
+        "b_position_um": {"type": "array", "items": NUMBER_OR_NULL, "minItems": 3, "maxItems": 3},
+        "a_rel_b_um": {"type": "array", "items": NUMBER_OR_NULL, "minItems": 3, "maxItems": 3},
     },
     "required": ["tick"],
 }
