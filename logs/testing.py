@@ -236,10 +236,18 @@ def write_synthetic_run(
             "/stage", {"tick": tick + 1, "stage": stage, "event": "start", "sim_time_ns": time_ns}, time_ns
         )
         start_ns = time_ns
+        previous_leaf: str | None = None
         for step in range(ticks_per_stage):
             leaf = leaves[min(step * len(leaves) // ticks_per_stage, len(leaves) - 1)]
             status, reason, feedback = "RUNNING", "", f"{leaf} step {step}"
             path = [("Assembly", "RUNNING", "", ""), (stage, "RUNNING", "", "")]
+            if previous_leaf not in (None, leaf):
+                path.append((previous_leaf, "SUCCESS", "done", ""))
+            previous_leaf = leaf
+            if step == ticks_per_stage - 1:
+                # the stage's last tick: its last leaf and the stage itself finish
+                path[1] = (stage, "SUCCESS", "", "")
+                status, feedback = "SUCCESS", "done"
             if leaf == "FineCentre":
                 path.append(("RetryFineCentre", "RUNNING", "", ""))
                 fails_now = step in (3, 6, 9) if final_failure else step == 3
