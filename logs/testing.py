@@ -8,6 +8,7 @@ fails once and is retried, and, on request, a final failure or a crash (no summa
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 import os
@@ -190,15 +191,18 @@ def write_synthetic_run(
     final_failure: bool = False,
     crash_after_stage: str | None = None,
     seed: int = 7,
+    wall_step_ns: int = 20_000_000,
 ) -> SyntheticRun:
     """Write a synthetic microcell run to `target` and describe what was written.
 
     Fine centre fails once (match_ambiguous) and is retried. `final_failure` makes its retry give
     up at the third failure (outcome "failed"); `crash_after_stage` stops writing after that stage
     without a summary and without finishing the file (outcome "incomplete"), as a crash would.
+    The recorder's wall clock advances `wall_step_ns` per reading (one per message), so the
+    default flushes a chunk every 50 messages: enough chunks to test truncation on.
     """
     structure, ids = _structure()
-    recorder = Recorder(target, wall_time_ns=iter(range(0, 10**15, 10**6)).__next__)
+    recorder = Recorder(target, wall_time_ns=itertools.count(0, wall_step_ns).__next__)
     recorder.metadata("microcell", {"version": "0.1.0", "seed": str(seed), "git_revision": "synthetic"})
     recorder.metadata("config", {"config": json.dumps({"seed": seed, "trials": 1})})
     recorder.metadata("calibration", {"dx_mm": "-12.0", "dy_mm": "3.0"})
