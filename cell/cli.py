@@ -1,0 +1,163 @@
+"""`cell`: the command line (SPEC.md section 5). The CLI alone talks to the terminal.
+
+Exit codes: 0 success, 1 an assembly that failed or was aborted safely, 2 bad usage or bad input.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from cell.config import ConfigError, load_config
+
+EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
+
+
+class UsageError(Exception):
+    """Bad input from the user: printed as one clear line, exit code 2."""
+
+
+def _print_json(obj: Any) -> None:
+    sys.stdout.write(json.dumps(obj, indent=2, default=str) + "\n")
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from cell.runner import run_assembly
+    from devices.sim.faults import parse_fault
+    from perception.calibration import CalibrationError
+
+    config = load_config(args.config)
+    try:
+        faults = [parse_fault(spec).spec for spec in args.fault]
+    except ValueError as error:
+        raise UsageError(str(error)) from None
+    out = Path(args.out) if args.out else Path("runs") / f"run-seed{args.seed}.mcap"
+    text = Path(args.config).read_text(encoding="utf-8") if args.config else ""
+    try:
+        result = run_assembly(config, args.seed, out, faults=faults, realtime=args.realtime, config_text=text)
+    except CalibrationError as error:
+        raise UsageError(str(error)) from None
+    if args.json:
+        _print_json(result.to_json())
+    else:
+        from cell.report import print_run
+
+        print_run(result)
+    return EXIT_OK if result.outcome == "success" else EXIT_FAILED
+
+
+def _cmd_replay(args: argparse.Namespace) -> int:
+    from logs.reader import LogError, read_log
+    from logs.replay import analyse, format_summary, state_at_tick
+
+    try:
+        contents = read_log(args.file)
+    except LogError as error:
+        raise UsageError(str(error)) from None
+    analysis = analyse(contents)
+    if args.at_tick is not None:
+        analysis["at_tick"] = state_at_tick(contents, args.at_tick)
+    if args.plots:
+        from logs.plots import write_plots
+
+        analysis["plots"] = [str(p) for p in write_plots(contents, Path(args.plots))]
+    if args.report:
+        from logs.report import write_report
+
+        analysis["report"] = str(write_report(contents, Path(args.report)))
+    if args.json:
+        _print_json(analysis)
+    else:
+        sys.stdout.write(format_summary(analysis) + "\n")
+        if args.at_tick is not None:
+            sys.stdout.write(str(analysis["at_tick"].get("text", "")) + "\n")
+    return EXIT_OK
+
+
+def _cmd_tree(args: argparse.Namespace) -> int:
+    from behaviors.context import Preparation
+    from cell.calibration_store import default_calibration
+    from cell.tree import assembly_tree, render_dot, render_text
+
+    config = load_config(args.config)
+    prep = Preparation((3.0, 2.0), 1.53, (0.0, 0.0), 0.0)
+    root = assembly_tree(prep, config.process, config.control, default_calibration())
+    sys.stdout.write((render_dot(root) if args.format == "dot" else render_text(root)) + "\n")
+    return EXIT_OK
+
+
+def _cmd_logs_recover(args: argparse.Namespace) -> int:
+    from logs.reader import LogError
+    from logs.recover import recover
+
+    try:
+        report = recover(args.input, args.output)
+    except LogError as error:
+        raise UsageError(str(error)) from None
+    sys.stdout.write(f"recovered {report.messages} messages into {args.output}\n")
+    return EXIT_OK
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="cell", description="microcell: micro-assembly cell controller")
+    parser.add_argument("-v", "--verbose", action="store_true", help="log progress to stderr")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    run = sub.add_parser("run", help="run one assembly (simulated cell by default)")
+    run.add_argument("--config", help="TOML config file")
+    run.add_argument("--seed", type=int, default=1, help="trial seed (initial poses, stains, noise)")
+    run.add_argument("--out", help="MCAP log to write (default runs/run-seed<N>.mcap)")
+    run.add_argument("--fault", action="append", default=[], metavar="SPEC",
+                     help="inject a fault: name[@time_s][:device], e.g. stain, ltmi-dropout@40")
+    run.add_argument("--realtime", action="store_true", help="pace the run at wall-clock speed")
+    run.add_argument("--json", action="store_true", help="print one JSON object")
+    run.set_defaults(func=_cmd_run)
+
+    replay = sub.add_parser("replay", help="failure analysis of a log")
+    replay.add_argument("file")
+    replay.add_argument("--json", action="store_true")
+    replay.add_argument("--at-tick", type=int, help="the tree and blackboard at this tick")
+    replay.add_argument("--plots", help="write PNG plots into this folder")
+    replay.add_argument("--report", help="write a self-contained HTML report")
+    replay.set_defaults(func=_cmd_replay)
+
+    tree = sub.add_parser("tree", help="print the assembly tree")
+    tree.add_argument("--format", choices=("text", "dot"), default="text")
+    tree.add_argument("--config")
+    tree.set_defaults(func=_cmd_tree)
+
+    logs = sub.add_parser("logs", help="log utilities")
+    logs_sub = logs.add_subparsers(dest="logs_command", required=True)
+    recover = logs_sub.add_parser("recover", help="salvage a truncated log into a valid indexed file")
+    recover.add_argument("input")
+    recover.add_argument("-o", "--output", required=True)
+    recover.set_defaults(func=_cmd_logs_recover)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exit_:
+        return EXIT_USAGE if exit_.code not in (0, None) else EXIT_OK
+    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
+                        format="%(levelname)s %(name)s: %(message)s")
+    try:
+        code: int = args.func(args)
+        return code
+    except (ConfigError, UsageError) as error:
+        sys.stderr.write(f"cell: error: {error}\n")
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        sys.stderr.write("cell: interrupted\n")
+        return EXIT_FAILED
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,92 @@
+"""The cell's configuration: one TOML file, validated whole, defaults as SPEC.md.
+
+Sections: [run], [process], [control.attitude|centre|depth], [sim]. Unknown sections or keys, wrong types
+and out-of-range values are refused with a message naming the key.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from pathlib import Path
+from typing import Any
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from behaviors.params import ControlParams, ProcessParams
+from devices.sim import SimConfig
+
+
+class ConfigError(ValueError):
+    """A configuration that cannot be used; the message names the file, the key and the problem."""
+
+
+class RunParams(BaseModel):
+    """How the runner drives the tree: tick period (s of run time), time budget, faults, drivers."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    tick_s: float = Field(default=0.1, gt=0.0, le=1.0)
+    max_sim_time_s: float = Field(default=1200.0, gt=0.0)
+    faults: tuple[str, ...] = ()
+    calibration_file: str | None = None
+    preview_every_n_frames: int = Field(default=1, ge=1)
+
+
+class CellConfig(BaseModel):
+    """The whole configuration of one run."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    run: RunParams = Field(default_factory=RunParams)
+    process: ProcessParams = Field(default_factory=ProcessParams)
+    control: ControlParams = Field(default_factory=ControlParams)
+    sim: SimConfig = Field(default_factory=SimConfig)
+
+
+def _describe(error: ValidationError) -> str:
+    lines = []
+    for item in error.errors():
+        key = ".".join(str(part) for part in item["loc"]) or "(top level)"
+        lines.append(f"{key}: {item['msg']}" + (f" (got {item['input']!r})" if "input" in item
+                                                 and not isinstance(item["input"], dict) else ""))
+    return "; ".join(lines)
+
+
+def config_from_dict(data: dict[str, Any], source: str = "config") -> CellConfig:
+    """Validate a parsed config; ConfigError names every bad key."""
+    try:
+        return CellConfig.model_validate(data)
+    except ValidationError as error:
+        raise ConfigError(f"{source}: {_describe(error)}") from None
+
+
+def load_config(path: str | Path | None) -> CellConfig:
+    """The config in TOML file `path`, or the defaults when `path` is None."""
+    if path is None:
+        return CellConfig()
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as error:
+        raise ConfigError(f"cannot read config file {path}: {error}") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as error:
+        raise ConfigError(f"{path}: not valid TOML: {error}") from None
+    return config_from_dict(data, str(path))
+
+
+def with_overrides(config: CellConfig, overrides: dict[str, Any]) -> CellConfig:
+    """A copy of `config` with dotted keys replaced (e.g. {"control.centre.kp": 0.1}), validated."""
+    data = config.model_dump(mode="python")
+    for dotted, value in overrides.items():
+        node = data
+        *parents, leaf = dotted.split(".")
+        for part in parents:
+            if not isinstance(node.get(part), dict):
+                raise ConfigError(f"unknown config key {dotted!r}")
+            node = node[part]
+        if leaf not in node:
+            raise ConfigError(f"unknown config key {dotted!r}")
+        node[leaf] = value
+    return config_from_dict(data, "overrides")

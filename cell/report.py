@@ -1,0 +1,36 @@
+"""Human-readable output of `cell run`: a short rich table of outcome, stage times and errors."""
+
+from __future__ import annotations
+
+from rich.console import Console
+from rich.table import Table
+
+from cell.runner import RunResult
+
+PAPER_STAGE_S = {"measure_A": 53.0, "attitude_servo": 13.0, "measure_B": 58.0, "coarse": 10.0,
+                 "refocus": 18.0, "fine_centre": 11.0, "measure_P2prime": 35.0, "fine_depth": 14.0}
+
+
+def print_run(result: RunResult, console: Console | None = None) -> None:
+    """Print one run's outcome, its stage times next to the paper's, and measured vs true errors."""
+    console = console or Console()
+    colour = "green" if result.outcome == "success" else "red"
+    console.print(f"[bold {colour}]{result.outcome}[/]" + (f": {result.failed_leaf}: {result.reason}"
+                                                          if result.outcome != "success" else ""))
+    console.print(f"{result.ticks} ticks, {result.sim_time_s:.1f} s simulated (paper ~276 s), "
+                  f"{result.wall_time_s:.2f} s wall; log {result.log}")
+    stages = Table("stage", "sim s", "paper s", title="Stage times")
+    for name, seconds in result.stages.items():
+        paper = PAPER_STAGE_S.get(name)
+        stages.add_row(name, f"{seconds:.1f}", f"{paper:.0f}" if paper else "")
+    console.print(stages)
+    errors = Table("error", "measured", "true", "paper bound", title="Final errors")
+    truth = result.truth or {}
+    for key, bound in (("center_um", 3.0), ("depth_um", 2.0), ("attitude_deg", 0.3)):
+        measured = result.measured.get(key)
+        true = truth.get(key)
+        errors.add_row(key, f"{measured:.3f}" if measured is not None else "-",
+                       f"{true:.3f}" if true is not None else "-", f"{bound}")
+    console.print(errors)
+    if truth:
+        console.print(f"collisions {truth.get('collisions')}, released uncured {truth.get('released_uncured')}")

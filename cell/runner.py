@@ -1,0 +1,300 @@
+"""The runner: owns the clock, the supervisor, the tree and the log of one assembly."""
+
+from __future__ import annotations
+
+import collections
+import logging
+import subprocess
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import py_trees
+from py_trees.common import Status
+
+from behaviors.context import CellContext, FailureRecord, Preparation
+from behaviors.leaf import CellLeaf
+from behaviors.safety import start_lift, stop_all
+from cell.calibration_store import load_calibration
+from cell.config import CellConfig
+from cell.supervisor import Supervisor, Transition
+from cell.ticklog import VisitRecorder, handlers_of, reason_of, structure
+from cell.tree import ASSEMBLY, SAFE_ABORT, assembly_tree
+from devices.clock import NS_PER_S, SimClock, WallClock
+from devices.protocols import DeviceError
+from devices.sim import SimCell
+from logs.recorder import Recorder
+from perception.calibration import CellCalibration
+
+log = logging.getLogger(__name__)
+
+VERSION = "0.1.0"
+FLIGHT_RECORDER_FRAMES = 3  # full-size frames kept per camera for the moments before a failure
+TRUTH_EVERY_N_TICKS = 10
+
+
+@dataclass
+class RunResult:
+    """What one run produced; `to_json()` is the `cell run --json` object."""
+
+    outcome: str
+    reason: str
+    failed_leaf: str | None
+    ticks: int
+    sim_time_s: float
+    wall_time_s: float
+    log: str
+    seed: int
+    stages: dict[str, float] = field(default_factory=dict)
+    measured: dict[str, float] = field(default_factory=dict)
+    truth: dict[str, Any] | None = None
+    supervisor: str = ""
+    failures: list[dict[str, Any]] = field(default_factory=list)
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "outcome": self.outcome, "reason": self.reason, "failed_leaf": self.failed_leaf,
+            "ticks": self.ticks, "sim_time_s": round(self.sim_time_s, 3),
+            "wall_time_s": round(self.wall_time_s, 3), "log": self.log, "seed": self.seed,
+            "stages": {k: round(v, 3) for k, v in self.stages.items()}, "measured": self.measured,
+            "truth": self.truth, "supervisor": self.supervisor, "failures": self.failures,
+        }
+
+
+def _git_revision() -> str:
+    try:
+        done = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5,
+                              cwd=Path(__file__).resolve().parent, check=False)
+    except (OSError, subprocess.SubprocessError):
+        return ""
+    return done.stdout.strip() if done.returncode == 0 else ""
+
+
+def _jsonable(value: Any) -> Any:
+    """Blackboard values for the log: frames summarised, arrays as lists, the rest as is."""
+    if hasattr(value, "image") and hasattr(value, "camera"):
+        return {"frame": value.camera, "seq": value.seq, "t_ns": value.t_ns}
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, tuple | list):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, float | int | str | bool) or value is None:
+        return value
+    return repr(value)
+
+
+def _faulting_leaf(error: BaseException) -> str | None:
+    """The innermost leaf on the traceback of a device fault."""
+    name = None
+    tb = error.__traceback__
+    while tb is not None:
+        candidate = tb.tb_frame.f_locals.get("self")
+        if isinstance(candidate, CellLeaf):
+            name = candidate.name
+        tb = tb.tb_next
+    return name
+
+
+class Run:
+    """One assembly: build everything, tick until the tree finishes, stop safely on any fault."""
+
+    def __init__(self, config: CellConfig, seed: int, out: Path, *, faults: Sequence[str] = (),
+                 realtime: bool = False, calibration: CellCalibration | None = None,
+                 config_text: str = "", should_abort: Callable[[], str | None] | None = None) -> None:
+        self.config, self.seed, self.out = config, seed, Path(out)
+        self.faults = [*config.run.faults, *faults]
+        self.calibration = calibration or load_calibration(config.run.calibration_file)
+        self.config_text = config_text
+        self.should_abort = should_abort
+        self.clock = WallClock() if realtime else SimClock()
+        self.sim = SimCell(config.sim, seed, self.clock, faults=self.faults)
+        self.tick = 0
+        self.stage_start_ns: dict[str, int] = {}
+        self.stages: dict[str, float] = {}
+        self._ring: dict[str, collections.deque[tuple[int, np.ndarray]]] = collections.defaultdict(
+            lambda: collections.deque(maxlen=FLIGHT_RECORDER_FRAMES))
+        self._failures_logged = 0
+        self._epoch_ns = time.time_ns()
+
+    # --- the log --------------------------------------------------------------------------
+
+    def _log_time(self) -> int:
+        return self._epoch_ns + self.clock.now_ns()
+
+    def _emit(self, topic: str, payload: dict[str, Any]) -> None:
+        payload = {"tick": self.tick, **payload}
+        if topic == "/stage":
+            self._note_stage(payload)
+        self.rec.write(topic, payload, self._log_time())
+
+    def _note_stage(self, payload: dict[str, Any]) -> None:
+        now = self.clock.now_ns()
+        payload["sim_time_ns"] = now
+        name = payload["stage"]
+        if payload["event"] == "start":
+            self.stage_start_ns[name] = now
+        elif name in self.stage_start_ns:
+            self.stages[name] = self.stages.get(name, 0.0) + (now - self.stage_start_ns.pop(name)) / NS_PER_S
+
+    def _emit_frame(self, camera: str, image: np.ndarray, full: bool, reason: str) -> None:
+        self._ring[camera].append((self._log_time(), image))
+        self.rec.frame(camera, image, self._log_time(), full=full, reason=reason)
+
+    def _dump_flight_recorder(self, why: str) -> None:
+        for camera, frames in self._ring.items():
+            for t_ns, image in frames:
+                self.rec.frame(camera, image, t_ns, full=True, reason=f"before_failure:{why}")
+            frames.clear()
+
+    def _on_transition(self, change: Transition) -> None:
+        self._emit("/cell/state", {"source": change.source, "target": change.target,
+                                   "event": change.event, "reason": change.reason})
+
+    def _write_metadata(self) -> None:
+        rec = self.rec
+        rec.metadata("microcell", {"version": VERSION, "seed": str(self.seed), "git_revision": _git_revision(),
+                                   "faults": ",".join(self.faults), "clock": type(self.clock).__name__})
+        rec.metadata("config", {"json": self.config.model_dump_json()})
+        rec.metadata("calibration", {"json": self.calibration.to_json()})
+        rec.attachment("config.toml", "application/toml", self.config_text.encode("utf-8"))
+
+    # --- per tick -------------------------------------------------------------------------
+
+    def _after_tick(self, root: py_trees.behaviour.Behaviour, visits: VisitRecorder, wall_ns: int) -> None:
+        tip = root.tip()
+        self._emit("/tree/tick", {"sim_time_ns": self.clock.now_ns(), "wall_time_ns": time.time_ns(),
+                                  "wall_duration_ns": wall_ns, "root_status": root.status.name,
+                                  "tip": tip.name if tip else None, "tip_id": str(tip.id) if tip else None,
+                                  "nodes": visits.nodes()})
+        writes = self.ctx.blackboard_writes
+        if writes:
+            self._emit("/blackboard", {"changes": [{"key": k, "old": _jsonable(o), "new": _jsonable(n),
+                                                    "writer": w} for k, o, n, w in writes]})
+            writes.clear()
+        by_id = {str(node.id): node for node in visits.visited}
+        for failure in self.ctx.failures[self._failures_logged:]:
+            node = by_id.get(failure.leaf_id)
+            handled = handlers_of(node) if node is not None else []
+            self._emit("/failure", {"leaf": failure.leaf, "leaf_id": failure.leaf_id, "reason": failure.reason,
+                                    "message": failure.message, "handled_by": handled})
+            self._dump_flight_recorder(failure.leaf)
+        self._failures_logged = len(self.ctx.failures)
+        if self.tick % TRUTH_EVERY_N_TICKS == 0:
+            self._emit("/sim/truth", {**self.sim.truth(), **self.sim.truth_state()})
+
+    def _fault_stop(self, reason: str) -> None:
+        """The runner's own safe stop (the tree cannot run it after a fault): stop, UV off, lift A."""
+        problems = stop_all(self.devices)
+        problems += start_lift(self.devices, self.config.process.lift_clear_mm)
+        deadline = self.clock.now_ns() + 30 * NS_PER_S
+        while self.devices.w4.is_moving() and self.clock.now_ns() < deadline:
+            self.clock.advance(self.config.run.tick_s)
+        self._emit("/device", {"device": "cell", "command": "fault_stop",
+                               "args": {"reason": reason, "problems": problems}})
+
+    # --- the run --------------------------------------------------------------------------
+
+    def execute(self) -> RunResult:
+        py_trees.blackboard.Blackboard.clear()
+        wall_start = time.perf_counter()
+        self.out.parent.mkdir(parents=True, exist_ok=True)
+        with Recorder(self.out) as rec:
+            self.rec = rec
+            result = self._execute(wall_start)
+            rec.write("/run/summary", result.to_json(), self._log_time())
+        return result
+
+    def _execute(self, wall_start: float) -> RunResult:
+        self._write_metadata()
+        self.devices = self.sim.devices
+        nominal = self.sim.nominal
+        prep = Preparation(a_center_xy_mm=tuple(nominal.a_center_xy_mm), a_top_z_mm=nominal.a_top_z_mm,
+                           b_center_xy_mm=tuple(nominal.b_center_xy_mm), b_floor_z_mm=nominal.b_floor_z_mm)
+        self.ctx = CellContext(self.devices, self.clock, self.calibration, prep, self.config.process,
+                               self.config.control, emit=self._emit, emit_frame=self._emit_frame)
+        root = assembly_tree(prep, self.config.process, self.config.control, self.calibration)
+        tree = py_trees.trees.BehaviourTree(root)
+        visits = VisitRecorder()
+        tree.visitors.append(visits)
+        tree.setup(context=self.ctx)
+        self._emit("/tree/structure", structure(root))
+        supervisor = Supervisor(on_change=self._on_transition)
+        supervisor.send("load", reason="calibration and preparation loaded")
+        supervisor.send("start", reason=f"seed {self.seed}")
+        assembly = next(node for node in root.iterate() if node.name == ASSEMBLY)
+        outcome, reason, failed_leaf = "failed", "", None
+        max_ns = self.config.run.max_sim_time_s * NS_PER_S
+        while True:
+            self.tick += 1
+            t0 = time.perf_counter_ns()
+            try:
+                tree.tick()
+            except DeviceError as error:
+                failed_leaf = _faulting_leaf(error)
+                reason = f"fault:{error.device}:{error.code}"
+                self.ctx.failures.append(FailureRecord(failed_leaf or "?", "", reason, str(error),
+                                                       self.clock.now_ns()))
+                self._after_tick(root, visits, time.perf_counter_ns() - t0)
+                self._fault_stop(reason)
+                supervisor.send("abort", reason=reason)
+                outcome = "aborted"
+                break
+            self._after_tick(root, visits, time.perf_counter_ns() - t0)
+            if root.status != Status.RUNNING:
+                outcome, reason, failed_leaf = self._conclude(root, assembly, supervisor)
+                break
+            stop = self._external_stop()
+            if stop is not None:
+                tree.interrupt()
+                self._fault_stop(stop)
+                supervisor.send("estop" if stop.startswith("estop") else "abort", reason=stop)
+                outcome, reason = "aborted", stop
+                break
+            if self.clock.now_ns() > max_ns:
+                tree.interrupt()
+                reason = f"timeout: no result after {self.config.run.max_sim_time_s:.0f} s"
+                self._fault_stop(reason)
+                supervisor.send("abort", reason=reason)
+                outcome = "aborted"
+                break
+            self.clock.advance(self.config.run.tick_s)
+        truth = self.sim.truth()
+        self._emit("/sim/truth", {**truth, **self.sim.truth_state()})
+        measured = py_trees.blackboard.Blackboard.storage.get("/measured", {})
+        return RunResult(outcome, reason, failed_leaf, self.tick, self.clock.now_ns() / NS_PER_S,
+                         time.perf_counter() - wall_start, str(self.out), self.seed, dict(self.stages),
+                         dict(measured), truth, supervisor.state,
+                         [{"leaf": f.leaf, "reason": f.reason, "t_s": f.t_ns / NS_PER_S}
+                          for f in self.ctx.failures])
+
+    def _external_stop(self) -> str | None:
+        if self.sim.estop_requested(self.clock.now_ns()):
+            return "estop: emergency stop pressed"
+        if self.should_abort is not None:
+            return self.should_abort()
+        return None
+
+    def _conclude(self, root: py_trees.behaviour.Behaviour, assembly: py_trees.behaviour.Behaviour,
+                  supervisor: Supervisor) -> tuple[str, str, str | None]:
+        if assembly.status == Status.SUCCESS:
+            supervisor.send("complete", reason="assembled")
+            return "success", "", None
+        failure = next((f for f in reversed(self.ctx.failures) if f.leaf != "SafeStop"), None)
+        reason = failure.reason if failure else reason_of(assembly)
+        leaf = failure.leaf if failure else None
+        safe = next(node for node in root.iterate() if node.name == SAFE_ABORT)
+        if safe.status == Status.SUCCESS:
+            supervisor.send("abort", reason=f"{leaf}: {reason}")
+            return "aborted", reason, leaf
+        supervisor.send("fail", reason=f"{leaf}: {reason}; safe stop did not complete")
+        return "failed", reason, leaf
+
+
+def run_assembly(config: CellConfig, seed: int, out: Path, **kwargs: Any) -> RunResult:
+    """Run one assembly on the simulated cell and log it to `out` (MCAP)."""
+    return Run(config, seed, out, **kwargs).execute()

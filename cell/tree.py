@@ -1,0 +1,59 @@
+"""The assembly tree: the paper's sequence (Fig. 4) with a safe-abort branch, and its text/dot views."""
+
+from __future__ import annotations
+
+import py_trees
+from py_trees.composites import Selector, Sequence
+
+from behaviors import stages
+from behaviors.context import Preparation
+from behaviors.params import ControlParams, ProcessParams
+from behaviors.safety import SafeStop
+from perception.calibration import CellCalibration
+
+ASSEMBLY = "Assembly"
+SAFE_ABORT = "SafeAbort"
+
+
+def assembly_tree(prep: Preparation, process: ProcessParams, control: ControlParams,
+                  cal: CellCalibration) -> py_trees.behaviour.Behaviour:
+    """Root: try the assembly; if any part of it fails, stop safely (SafeAbort) and report why."""
+    assembly = Sequence(ASSEMBLY, memory=True, children=[
+        stages.preparation(),
+        Sequence("StageI_Attitude", memory=True, children=[
+            stages.measure_a_attitude(prep, process),
+            stages.attitude_servo(control, process, cal),
+        ]),
+        Sequence("StageII_Alignment", memory=True, children=[
+            stages.measure_b(prep, process),
+            stages.coarse_alignment(process),
+            stages.refocus(process),
+            stages.fine_centre(control, process, cal),
+            stages.measure_p2_prime(process),
+            stages.fine_depth(control, process),
+        ]),
+        stages.cure_and_release(process),
+        stages.verify(process),
+    ])
+    safe_abort = Sequence(SAFE_ABORT, memory=True, children=[SafeStop("SafeStop")])
+    return Selector("Root", memory=True, children=[assembly, safe_abort])
+
+
+def render_text(root: py_trees.behaviour.Behaviour) -> str:
+    """The tree as indented text, one node a line."""
+    return str(py_trees.display.unicode_tree(root, show_status=False))
+
+
+_DOT_SHAPES = {"Sequence": "box", "Selector": "octagon", "Parallel": "parallelogram"}
+
+
+def render_dot(root: py_trees.behaviour.Behaviour) -> str:
+    """The tree in Graphviz dot (composites shaped by kind, decorators as ellipses, leaves plain)."""
+    lines = ["digraph assembly {", "  rankdir=TB; node [fontname=Helvetica, fontsize=10];"]
+    for node in root.iterate():
+        kind = type(node).__name__
+        shape = _DOT_SHAPES.get(kind, "ellipse" if node.children else "plaintext")
+        lines.append(f'  "{node.id}" [label="{node.name}\\n({kind})", shape={shape}];')
+        lines.extend(f'  "{node.id}" -> "{child.id}";' for child in node.children)
+    lines.append("}")
+    return "\n".join(lines)
