@@ -1,0 +1,325 @@
+"""Configuration of the simulated cell: every physical constant of the machine and of a trial.
+
+The MACHINE (stage axis errors, LTMI offset, camera rotations, speeds) is fixed by this config; a trial's
+seed draws only what changes between assemblies (part poses, B's offset, stains, LTMI bias, noise).
+Units are in the field names (mm, um, deg, s, px, levels = 8-bit grey levels). Stage axes are in the
+axis's own unit: mm for x, y, z and deg for theta_*.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+_STRICT = ConfigDict(extra="forbid", frozen=True)
+
+Level = Annotated[float, Field(ge=0.0, le=255.0)]
+"""An 8-bit grey level."""
+
+SmallAngleDeg = Annotated[float, Field(ge=-10.0, le=10.0)]
+"""A small fixed machine angle (axis misalignment, camera rotation), deg."""
+
+
+def _ordered_pair(lo: float, hi: float, what: str) -> None:
+    if not lo <= hi:
+        raise ValueError(f"Expected {what} as (min, max) with min <= max, got ({lo!r}, {hi!r})")
+
+
+class AxisConfig(BaseModel):
+    """One stage axis; all values in the axis's unit (mm for x, y, z; deg for theta_*)."""
+
+    model_config = _STRICT
+
+    speed_per_s: float = Field(default=1.0, gt=0.0, le=100.0, description="travel speed, unit/s")
+    resolution: float = Field(default=1e-4, gt=0.0, le=0.1, description="command quantum, unit")
+    repeatability_sigma: float = Field(
+        default=3e-4, ge=0.0, le=0.1, description="Gaussian landing error per completed move, unit"
+    )
+    min: float = Field(default=-20.0, description="soft limit, unit")
+    max: float = Field(default=20.0, description="soft limit, unit")
+
+    @model_validator(mode="after")
+    def _check_limits(self) -> AxisConfig:
+        if not self.min < self.max:
+            raise ValueError(f"Expected soft limits min < max, got min={self.min!r}, max={self.max!r}")
+        return self
+
+
+def _lin(lo: float, hi: float) -> AxisConfig:
+    return AxisConfig(min=lo, max=hi)
+
+
+def _rot(lo: float, hi: float) -> AxisConfig:
+    return AxisConfig(resolution=1e-3, repeatability_sigma=5e-4, min=lo, max=hi)
+
+
+class XyzStageConfig(BaseModel):
+    """A linear x, y, z stage (W1, W4): speeds, resolution, repeatability and soft limits in mm."""
+
+    model_config = _STRICT
+
+    x: AxisConfig = Field(default_factory=lambda: _lin(-20.0, 20.0))
+    y: AxisConfig = Field(default_factory=lambda: _lin(-20.0, 20.0))
+    z: AxisConfig = Field(default_factory=lambda: _lin(-5.0, 10.0))
+
+    def axes(self) -> dict[str, AxisConfig]:
+        """The axes by name, in command order."""
+        return {"x": self.x, "y": self.y, "z": self.z}
+
+
+def _w4_stage() -> XyzStageConfig:
+    return XyzStageConfig(x=_lin(0.0, 25.0), y=_lin(0.0, 25.0), z=_lin(0.0, 25.0))
+
+
+class W5StageConfig(BaseModel):
+    """B's stage W5: three rotary axes (deg) and z (mm)."""
+
+    model_config = _STRICT
+
+    theta_x: AxisConfig = Field(default_factory=lambda: _rot(-5.0, 5.0))
+    theta_y: AxisConfig = Field(default_factory=lambda: _rot(-5.0, 5.0))
+    theta_z: AxisConfig = Field(default_factory=lambda: _rot(-5.0, 5.0))
+    z: AxisConfig = Field(default_factory=lambda: _lin(-5.0, 5.0))
+
+    def axes(self) -> dict[str, AxisConfig]:
+        """The axes by name, in command order."""
+        return {"theta_x": self.theta_x, "theta_y": self.theta_y, "theta_z": self.theta_z, "z": self.z}
+
+
+class PartsConfig(BaseModel):
+    """Dimensions of ring A and groupware B, mm."""
+
+    model_config = _STRICT
+
+    a_inner_radius_mm: float = Field(default=0.500, gt=0.0, le=10.0)
+    a_outer_radius_mm: float = Field(default=1.500, gt=0.0, le=10.0)
+    a_thickness_mm: float = Field(default=0.030, gt=0.0, le=1.0)
+    b_hole_radius_mm: float = Field(default=0.500, gt=0.0, le=10.0)
+    b_counterbore_radius_mm: float = Field(default=1.525, gt=0.0, le=10.0)
+    b_counterbore_depth_mm: float = Field(default=0.060, gt=0.0, le=1.0)
+    b_outer_radius_mm: float = Field(default=4.0, gt=0.0, le=20.0)
+
+    @model_validator(mode="after")
+    def _check_nesting(self) -> PartsConfig:
+        if not self.a_inner_radius_mm < self.a_outer_radius_mm < self.b_counterbore_radius_mm:
+            raise ValueError(
+                "Expected a_inner_radius_mm < a_outer_radius_mm < b_counterbore_radius_mm, got "
+                f"{self.a_inner_radius_mm}, {self.a_outer_radius_mm}, {self.b_counterbore_radius_mm}"
+            )
+        if not self.b_hole_radius_mm < self.b_counterbore_radius_mm < self.b_outer_radius_mm:
+            raise ValueError(
+                "Expected b_hole_radius_mm < b_counterbore_radius_mm < b_outer_radius_mm, got "
+                f"{self.b_hole_radius_mm}, {self.b_counterbore_radius_mm}, {self.b_outer_radius_mm}"
+            )
+        return self
+
+
+class PlacementConfig(BaseModel):
+    """Where a trial puts the parts (nominal values and the ranges of the seeded draws)."""
+
+    model_config = _STRICT
+
+    a_nominal_lower_center_mm: tuple[float, float, float] = (3.0, 2.0, 1.5)
+    a_offset_max_mm: float = Field(default=0.2, ge=0.0, le=2.0, description="uniform +- per axis")
+    a_tilt_max_deg: float = Field(default=1.5, ge=0.0, le=5.0, description="uniform +- about x and y")
+    b_nominal_floor_center_mm: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    b_offset_xy_max_mm: float = Field(default=0.2, ge=0.0, le=2.0, description="uniform +- in x and y")
+    b_offset_z_max_mm: float = Field(default=0.02, ge=0.0, le=1.0, description="uniform +- in z")
+    b_tilt_max_deg: float = Field(default=2.0, ge=0.0, le=5.0, description="uniform +- about x and y")
+    w1_start_z_jitter_mm: float = Field(
+        default=0.05, ge=0.0, le=1.0, description="W1 starts this far (uniform +-) off A's upper surface"
+    )
+
+
+class StainConfig(BaseModel):
+    """Dark blobs on A's upper surface: the random ones of some trials and the forced `stain` fault."""
+
+    model_config = _STRICT
+
+    rate: float = Field(default=0.10, ge=0.0, le=1.0, description="share of trials with stains")
+    count: tuple[int, int] = (1, 3)
+    diameter_um: tuple[float, float] = (20.0, 100.0)
+    fault_count: tuple[int, int] = (3, 6)
+    fault_diameter_um: tuple[float, float] = (60.0, 150.0)
+    fault_rim_spread_um: float = Field(
+        default=40.0, ge=0.0, le=500.0, description="forced stains lie within +- this of A's inner rim"
+    )
+    level: Level = 50.0
+    edge_softness: float = Field(default=0.25, ge=0.0, le=1.0, description="soft edge width / radius")
+
+    @model_validator(mode="after")
+    def _check_ranges(self) -> StainConfig:
+        for name in ("count", "diameter_um", "fault_count", "fault_diameter_um"):
+            lo, hi = getattr(self, name)
+            _ordered_pair(lo, hi, name)
+            if lo < 0:
+                raise ValueError(f"Expected a non-negative {name}, got {(lo, hi)!r}")
+        return self
+
+
+class MachineConfig(BaseModel):
+    """Fixed geometric errors of the machine (not drawn per trial)."""
+
+    model_config = _STRICT
+
+    w4_start_mm: tuple[float, float, float] = (10.0, 10.0, 5.0)
+    w4_axes_rotation_deg: tuple[SmallAngleDeg, SmallAngleDeg, SmallAngleDeg] = (0.03, 0.03, 0.5)
+    """W4's axes against W1's: rotation about x, y, z (applied z after y after x)."""
+
+    w5_pivot_mm: tuple[float, float, float] = (0.0, 0.0, -0.5)
+    """W5's rotation centre at W5 zero, world mm (0.5 mm below B's nominal counterbore floor)."""
+
+    # W5's joint axes, world directions at W5 zero. theta_x tilts B in the x-z plane (what the front view
+    # C2 sees, phi_x) and theta_y in the y-z plane (side view C3, phi_y), signed so that J1 ~ +I as in the
+    # paper ("theta_x and theta_y substantially parallel to y_C3 and x_C2").
+    w5_theta_x_axis: tuple[float, float, float] = (0.0, -1.0, 0.0)
+    w5_theta_y_axis: tuple[float, float, float] = (1.0, 0.0, 0.0)
+    w5_theta_z_axis: tuple[float, float, float] = (0.0, 0.0, 1.0)
+    w5_z_axis: tuple[float, float, float] = (0.0, 0.0, 1.0)
+    # Small rotations (about world x, y, z, deg) of each nominal W5 axis: why J1 is close to, not exactly, I.
+    w5_theta_x_axis_error_deg: tuple[SmallAngleDeg, SmallAngleDeg, SmallAngleDeg] = (0.0, 0.0, 0.4)
+    w5_theta_y_axis_error_deg: tuple[SmallAngleDeg, SmallAngleDeg, SmallAngleDeg] = (0.0, 0.3, -0.3)
+    w5_theta_z_axis_error_deg: tuple[SmallAngleDeg, SmallAngleDeg, SmallAngleDeg] = (0.2, 0.0, 0.0)
+    w5_z_axis_error_deg: tuple[SmallAngleDeg, SmallAngleDeg, SmallAngleDeg] = (0.05, -0.05, 0.0)
+
+    collision_tilt_deg: float = Field(default=0.2, ge=0.0, le=5.0, description="A's tilt per collision")
+    interlock_z_clearance_mm: float = Field(
+        default=0.2, ge=0.0, le=5.0, description="W4 z refused below B's top + this while not centred"
+    )
+    interlock_xy_tolerance_mm: float = Field(default=0.1, ge=0.0, le=5.0)
+    stage_timeout_extra_s: float = Field(default=5.0, gt=0.0, le=600.0, description="stage-timeout fault")
+
+    @model_validator(mode="after")
+    def _check_axes(self) -> MachineConfig:
+        for name in ("w5_theta_x_axis", "w5_theta_y_axis", "w5_theta_z_axis", "w5_z_axis"):
+            if sum(c * c for c in getattr(self, name)) < 1e-12:
+                raise ValueError(f"Expected a non-zero direction for {name}")
+        return self
+
+
+class TopCameraConfig(BaseModel):
+    """Top view C1 (on W1): telecentric, looking down, focal plane at world z = W1.z."""
+
+    model_config = _STRICT
+
+    shape: tuple[int, int] = (1024, 1280)
+    """(rows, cols)."""
+    um_per_px: float = Field(default=3.5, gt=0.0, le=100.0)
+    frame_time_s: float = Field(default=0.05, gt=0.0, le=10.0)
+    noise_sigma_levels: float = Field(default=5.0, ge=0.0, le=50.0)
+    depth_of_field_um: float = Field(default=20.0, gt=0.0, le=1000.0)
+    sigma_in_focus_px: float = Field(default=0.5, gt=0.0, le=10.0)
+    sigma_at_dof_px: float = Field(default=1.5, gt=0.0, le=20.0, description="blur at the edge of the DOF")
+    blur_px_per_um: float = Field(default=0.08, ge=0.0, le=10.0, description="blur growth beyond the DOF")
+    sigma_max_px: float = Field(default=25.0, gt=0.0, le=100.0)
+    illumination_gradient: float = Field(default=0.08, ge=0.0, le=0.5, description="+- share, fixed")
+    background_level: Level = 30.0
+    b_top_level: Level = 90.0
+    b_floor_level: Level = 130.0
+    b_hole_level: Level = 15.0
+    a_level: Level = 200.0
+
+    @model_validator(mode="after")
+    def _check(self) -> TopCameraConfig:
+        if min(self.shape) < 16:
+            raise ValueError(f"Expected an image shape of at least 16 x 16 px, got {self.shape!r}")
+        if not self.sigma_in_focus_px <= self.sigma_at_dof_px <= self.sigma_max_px:
+            raise ValueError("Expected sigma_in_focus_px <= sigma_at_dof_px <= sigma_max_px")
+        return self
+
+
+class SideCameraConfig(BaseModel):
+    """Front (C2) or side (C3) view: fixed, telecentric, back-lit silhouette of B."""
+
+    model_config = _STRICT
+
+    shape: tuple[int, int] = (1024, 1280)
+    um_per_px: float = Field(default=2.5, gt=0.0, le=100.0)
+    frame_time_s: float = Field(default=0.05, gt=0.0, le=10.0)
+    noise_sigma_levels: float = Field(default=5.0, ge=0.0, le=50.0)
+    blur_sigma_px: float = Field(default=1.0, gt=0.0, le=20.0)
+    illumination_gradient: float = Field(default=0.03, ge=0.0, le=0.5)
+    beta_deg: tuple[SmallAngleDeg, SmallAngleDeg, SmallAngleDeg] = (0.92, 0.048, -1.13)
+    """(beta_x, beta_y, beta_z): true rotation against W1, R = Rz(bz) Ry(by) Rx(bx)."""
+    background_level: Level = 200.0
+    body_level: Level = 40.0
+
+    @model_validator(mode="after")
+    def _check(self) -> SideCameraConfig:
+        if min(self.shape) < 16:
+            raise ValueError(f"Expected an image shape of at least 16 x 16 px, got {self.shape!r}")
+        return self
+
+
+class DisturbanceConfig(BaseModel):
+    """Light and vibration between frames, and the sizes of the light-change / vibration faults."""
+
+    model_config = _STRICT
+
+    light_jitter: float = Field(default=0.02, ge=0.0, le=0.5, description="per frame, uniform +- share")
+    vibration_sigma_px: float = Field(default=0.05, ge=0.0, le=10.0, description="per frame offset sigma")
+    light_change_step: float = Field(default=-0.15, ge=-0.9, le=1.0, description="light-change fault")
+    vibration_fault_px: tuple[float, float] = (1.0, 2.0)
+    vibration_fault_duration_s: float = Field(default=20.0, gt=0.0, le=1e6)
+    vibration_fault_share: float = Field(
+        default=0.5, ge=0.0, le=1.0, description="share of frames shaken while the fault lasts"
+    )
+
+    @model_validator(mode="after")
+    def _check(self) -> DisturbanceConfig:
+        _ordered_pair(*self.vibration_fault_px, "vibration_fault_px")
+        return self
+
+
+class LtmiConfig(BaseModel):
+    """The laser triangulation sensor on W1."""
+
+    model_config = _STRICT
+
+    offset_mm: tuple[float, float] = (-12.0, 3.0)
+    """True (dx, dy) of the laser spot from C1's optic axis, world mm."""
+    reading_time_s: float = Field(default=0.2, gt=0.0, le=10.0)
+    noise_sigma_um: float = Field(default=0.3, ge=0.0, le=100.0)
+    bias_max_um: float = Field(default=0.5, ge=0.0, le=100.0, description="per trial, uniform +-")
+    range_mm: float = Field(default=0.5, gt=0.0, le=10.0, description="|height| beyond: out_of_range")
+
+
+class GlueConfig(BaseModel):
+    """UV glue between A's lower surface and B's counterbore floor, and the vacuum release."""
+
+    model_config = _STRICT
+
+    target_gap_um: float = Field(default=10.0, gt=0.0, le=100.0)
+    bond_gap_min_um: float = Field(default=2.0, ge=0.0, le=100.0)
+    bond_gap_max_um: float = Field(default=25.0, gt=0.0, le=200.0)
+    cure_dose_s: float = Field(default=10.0, gt=0.0, le=600.0, description="exposure at nominal intensity")
+    uv_intensity: float = Field(default=1.0, gt=0.0, le=10.0, description="relative to nominal")
+    release_shift_um: tuple[float, float] = (5.0, 20.0)
+    """How far A moves when the vacuum lets go of uncured glue (uniform, random direction)."""
+
+    @model_validator(mode="after")
+    def _check(self) -> GlueConfig:
+        _ordered_pair(self.bond_gap_min_um, self.bond_gap_max_um, "bond gap range")
+        _ordered_pair(*self.release_shift_um, "release_shift_um")
+        return self
+
+
+class SimConfig(BaseModel):
+    """The whole simulated cell. Defaults are SPEC.md section 3 (benchmarks and acceptance use them)."""
+
+    model_config = _STRICT
+
+    parts: PartsConfig = Field(default_factory=PartsConfig)
+    placement: PlacementConfig = Field(default_factory=PlacementConfig)
+    stains: StainConfig = Field(default_factory=StainConfig)
+    machine: MachineConfig = Field(default_factory=MachineConfig)
+    w1: XyzStageConfig = Field(default_factory=XyzStageConfig)
+    w4: XyzStageConfig = Field(default_factory=_w4_stage)
+    w5: W5StageConfig = Field(default_factory=W5StageConfig)
+    c1: TopCameraConfig = Field(default_factory=TopCameraConfig)
+    c2: SideCameraConfig = Field(default_factory=SideCameraConfig)
+    c3: SideCameraConfig = Field(default_factory=lambda: SideCameraConfig(beta_deg=(0.16, 1.15, 0.95)))
+    disturbances: DisturbanceConfig = Field(default_factory=DisturbanceConfig)
+    ltmi: LtmiConfig = Field(default_factory=LtmiConfig)
+    glue: GlueConfig = Field(default_factory=GlueConfig)
