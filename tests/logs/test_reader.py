@@ -66,7 +66,7 @@ def test_a_damaged_chunk_is_skipped_when_the_index_is_good(success_log: tuple[by
     assert any("damaged chunk" in p for p in contents.problems)
     assert any("messages of the" in p for p in contents.problems)
     assert 0 < len(contents.messages) < len(whole.messages)
-    assert set(m.topic for m in contents.messages) <= set(whole.topics)
+    assert {m.topic for m in contents.messages} <= set(whole.topics)
 
 
 def test_damage_in_an_unfinished_file_stops_the_stream_there(crashed_log: tuple[bytes, SyntheticRun]) -> None:

@@ -137,9 +137,14 @@ def test_no_flush_before_the_period() -> None:
 
 def test_an_exception_still_finishes_the_file_and_says_why(tmp_path: Path) -> None:
     path = tmp_path / "crash.mcap"
-    with pytest.raises(RuntimeError, match="stage W4 stalled"), Recorder(path) as recorder:
-        recorder.write("/device", EXAMPLE_PAYLOADS["/device"], 7_000)
-        raise RuntimeError("stage W4 stalled")
+
+    def crashing_run() -> None:
+        with Recorder(path) as recorder:
+            recorder.write("/device", EXAMPLE_PAYLOADS["/device"], 7_000)
+            raise RuntimeError("stage W4 stalled")
+
+    with pytest.raises(RuntimeError, match="stage W4 stalled"):
+        crashing_run()
     contents = read_log(path)
     assert contents.indexed
     assert not contents.truncated

@@ -17,7 +17,8 @@ def _valid_message_count(path: Path) -> int:
     with path.open("rb") as file:
         reader = make_reader(file)
         summary = reader.get_summary()
-        assert summary is not None and summary.statistics is not None
+        assert summary is not None
+        assert summary.statistics is not None
         count = sum(1 for _ in reader.iter_messages())
         assert count == summary.statistics.message_count
         return count
@@ -32,7 +33,8 @@ def test_truncated_copies_recover_into_valid_files(
     for offset in [8, 9, 30, 200, *(len(data) * k // 25 for k in range(1, 25)), len(data) - 1]:
         cut_path.write_bytes(data[:offset])
         report = recover(cut_path, out_path)
-        assert report.truncated_at is not None and report.truncated_at <= offset
+        assert report.truncated_at is not None
+        assert report.truncated_at <= offset
         recovered = read_log(out_path)
         assert not recovered.truncated, offset
         assert recovered.messages == read_log(cut_path).messages, offset

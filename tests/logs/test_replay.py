@@ -42,7 +42,8 @@ def test_a_failed_run_names_the_leaf_and_the_chain(failed_log: tuple[bytes, Synt
     assert chain[-1].startswith("Assembly")
     text = format_summary(analysis)
     assert "failed leaf: FineCentre" in text
-    assert "fine_centre" in text and "53.0 s" in text
+    assert "fine_centre" in text
+    assert "53.0 s" in text
 
 
 def test_a_crashed_run_is_incomplete_but_still_analysed(crashed_log: tuple[bytes, SyntheticRun]) -> None:
@@ -78,7 +79,9 @@ def test_state_at_tick_renders_the_tree_with_last_known_statuses(
     assert lines[0].startswith(f"tick {run.ticks}")
     assert "[FAILURE] Assembly (Sequence)" in lines[1]
     leaf = next(line for line in lines if "FineCentre (Action)" in line)
-    assert leaf.startswith(" " * 12 + "[FAILURE]") and "<== tip" in leaf and "match_ambiguous" in leaf
+    assert leaf.startswith(" " * 12 + "[FAILURE]")
+    assert "<== tip" in leaf
+    assert "match_ambiguous" in leaf
     assert any("[SUCCESS] FocusOnA" in line for line in lines)  # not visited since, keeps its status
     assert any("[INVALID] FineDepth" in line for line in lines)  # never visited
     assert state["blackboard"]["/fine_centre/started"] is True
