@@ -33,7 +33,7 @@ pre { background: #f6f6f6; padding: 0.8em; overflow-x: auto; font-size: 0.85em; 
 .incomplete { background: #ef6c00; }
 .plots img { max-width: 48%; margin: 0.5%; border: 1px solid #ddd; }
 .frames figure { display: inline-block; margin: 0.4em; vertical-align: top; }
-.frames img { max-width: 320px; border: 1px solid #999; } .frames img.full { max-width: 560px; }
+.frames img { width: 320px; border: 1px solid #999; } .frames img.full { width: 560px; max-width: 100%; }
 figcaption { font-size: 0.8em; max-width: 560px; }
 table { border-collapse: collapse; font-size: 0.85em; }
 td, th { border: 1px solid #ccc; padding: 0.2em 0.5em; }
