@@ -1,0 +1,151 @@
+"""Circle measurement on synthetic top-view images with known truth."""
+
+from __future__ import annotations
+
+import math
+import time
+import zlib
+
+import numpy as np
+import pytest
+
+from perception.circles import CircleFit, measure_circle
+from perception.errors import PerceptionError
+from tests.perception.synth import (
+    A_INNER_PX,
+    A_OUTER_PX,
+    B_BORE_PX,
+    B_HOLE_PX,
+    TopScene,
+    random_top_scene,
+    render_top,
+)
+
+# (scene kind, stains, which part's centre is the truth, radius range px, polarity)
+CASES = {
+    "A inner": ("A", "none", "a", (130.0, 160.0), "dark_inside"),
+    "A outer": ("A", "none", "a", (410.0, 445.0), "bright_inside"),
+    "A inner, stains": ("A", "few", "a", (130.0, 160.0), "dark_inside"),
+    "A inner, stain fault": ("A", "rim", "a", (130.0, 160.0), "dark_inside"),
+    "B hole": ("B", "none", "b", (130.0, 160.0), "dark_inside"),
+    "B counterbore": ("B", "none", "b", (420.0, 450.0), "bright_inside"),
+    "B hole, polarity any": ("B", "none", "b", (128.6, 157.1), "any"),
+}
+IMAGES_PER_CASE = 5
+
+
+def _error_px(fit: CircleFit, truth: tuple[float, float]) -> float:
+    return math.hypot(fit.center_px[0] - truth[0], fit.center_px[1] - truth[1])
+
+
+@pytest.mark.parametrize("name", list(CASES))
+def test_centre_error_below_0_05_px(name: str) -> None:
+    kind, stains, part, radius_range, polarity = CASES[name]
+    rng = np.random.default_rng(zlib.crc32(name.encode()))  # str hash() is salted per process
+    errors = []
+    for _ in range(IMAGES_PER_CASE):
+        scene = random_top_scene(rng, kind, stains)
+        truth = scene.a_center_px if part == "a" else scene.b_center_px
+        assert truth is not None
+        fit = measure_circle(render_top(scene, rng), radius_range, polarity=polarity)  # type: ignore[arg-type]
+        errors.append(_error_px(fit, truth))
+        assert radius_range[0] <= fit.radius_px <= radius_range[1]
+        assert fit.inlier_share > 0.6
+        assert fit.rms_px < 1.0
+    assert max(errors) < 0.05, errors
+
+
+def test_radius_is_accurate() -> None:
+    rng = np.random.default_rng(3)
+    scene = TopScene((640.2, 511.7), None, blur_a_px=1.0)
+    image = render_top(scene, rng)
+    inner = measure_circle(image, (130, 160))
+    outer = measure_circle(image, (410, 445))
+    assert inner.radius_px == pytest.approx(A_INNER_PX, abs=0.1)
+    assert outer.radius_px == pytest.approx(A_OUTER_PX, abs=0.1)
+    assert inner.n_points > 300
+
+
+def test_stain_fault_lowers_inlier_share_but_not_accuracy() -> None:
+    rng = np.random.default_rng(11)
+    scene = random_top_scene(rng, "A", "rim")
+    fit = measure_circle(render_top(scene, rng), (130, 160))
+    assert scene.a_center_px is not None
+    assert _error_px(fit, scene.a_center_px) < 0.05
+    assert fit.inlier_share < 0.95  # the stained rays were rejected, not averaged in
+
+
+def test_roi_returns_full_image_coordinates() -> None:
+    rng = np.random.default_rng(4)
+    scene = TopScene(None, (700.4, 480.6), blur_b_px=1.0)
+    image = render_top(scene, rng)
+    roi = (500, 280, 900, 690)
+    fit = measure_circle(image, (130, 160), roi=roi)
+    assert _error_px(fit, (700.4, 480.6)) < 0.05
+    assert fit.radius_px == pytest.approx(B_HOLE_PX, abs=0.15)
+
+
+def test_partly_outside_roi_lowers_inlier_share() -> None:
+    rng = np.random.default_rng(5)
+    scene = TopScene(None, (640.0, 500.0), blur_b_px=1.0)
+    image = render_top(scene, rng)
+    fit = measure_circle(image, (420, 450), roi=(0, 0, 1280, 800))  # cuts off the lowest 135 px
+    assert _error_px(fit, (640.0, 500.0)) < 0.1
+    assert fit.radius_px == pytest.approx(B_BORE_PX, abs=0.15)
+    assert fit.inlier_share < 0.85
+
+
+def test_no_circle_raises_with_reason() -> None:
+    rng = np.random.default_rng(6)
+    flat = np.clip(100 + 5 * rng.standard_normal((1024, 1280)), 0, 255).astype(np.uint8)
+    with pytest.raises(PerceptionError) as info:
+        measure_circle(flat, (130, 160))
+    assert info.value.reason == "no_circle"
+    assert isinstance(info.value, ValueError)
+
+
+def test_circle_of_other_radius_is_not_returned() -> None:
+    rng = np.random.default_rng(7)
+    image = render_top(TopScene((640.0, 512.0), None), rng)
+    with pytest.raises(PerceptionError) as info:
+        measure_circle(image, (250, 300))  # between A's rims: nothing there
+    assert info.value.reason in {"no_circle", "too_few_inliers", "radius_out_of_range"}
+
+
+def test_a_over_b_bias_stays_below_half_the_offset() -> None:
+    # A known limit: where B's hole rim runs within ~2 blur sigmas inside A's inner rim the two edges merge
+    # and the gradient peak is pulled toward B. The pull is a fraction of the offset, so a servo on it
+    # still converges to zero offset.
+    rng = np.random.default_rng(8)
+    for _ in range(3):
+        scene = random_top_scene(rng, "A_in_B")
+        assert scene.a_center_px is not None
+        assert scene.b_center_px is not None
+        offset = math.dist(scene.a_center_px, scene.b_center_px)
+        fit = measure_circle(render_top(scene, rng), (130, 160), polarity="dark_inside")
+        assert _error_px(fit, scene.a_center_px) < 0.5 * offset + 0.1
+
+
+def test_bad_arguments() -> None:
+    image = np.zeros((100, 100), np.uint8)
+    with pytest.raises(ValueError, match="radius_px_range"):
+        measure_circle(image, (50, 10))
+    with pytest.raises(ValueError, match="roi"):
+        measure_circle(image, (10, 20), roi=(0, 0, 200, 50))
+    with pytest.raises(ValueError, match="2-D"):
+        measure_circle(np.zeros((10, 10, 3)), (3, 4))
+    with pytest.raises(ValueError, match="polarity"):
+        measure_circle(image, (10, 20), polarity="dark")  # type: ignore[arg-type]
+
+
+def test_full_frame_is_fast() -> None:
+    rng = np.random.default_rng(9)
+    image = render_top(random_top_scene(rng, "A", "few"), rng)
+    measure_circle(image, (130, 160))  # warm-up (imports, caches)
+    times = []
+    for _ in range(5):
+        t0 = time.perf_counter()
+        measure_circle(image, (130, 160))
+        times.append(time.perf_counter() - t0)
+    # The target is < 20 ms on the benchmark machine; leave room for a loaded CI runner.
+    assert float(np.median(times)) < 0.08
