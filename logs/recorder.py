@@ -9,6 +9,7 @@ finished on every path; on an exception a FATAL `/log` message records what ende
 
 from __future__ import annotations
 
+import io
 import json
 import logging
 import os
@@ -40,7 +41,8 @@ class Recorder:
 
     `target` is a path (the recorder opens and closes the file) or a writable binary stream
     (the recorder finishes the MCAP in it but leaves it open). `wall_time_ns` is the wall clock
-    used only to pace flushes, injectable so tests can drive it.
+    used only to pace flushes, injectable so tests can drive it. One thread writes: the recorder
+    takes no locks, to keep the hot path cheap.
     """
 
     def __init__(
@@ -55,14 +57,25 @@ class Recorder:
         if not flush_period_s > 0.0:
             raise ValueError(f"Expected a positive flush period in seconds, got {flush_period_s!r}")
         self._owned_file: IO[bytes] | None = None
+        self._buffer: io.BufferedWriter | None = None
         if isinstance(target, (str, os.PathLike)):
             self._owned_file = open(target, "wb")  # noqa: SIM115 - closed in close()
             stream: IO[bytes] = self._owned_file
+        elif isinstance(target, io.RawIOBase):
+            # Buffer it ourselves (mcap would, out of our reach) so close() can flush and detach the
+            # buffer without closing the caller's stream.
+            self._buffer = io.BufferedWriter(target)
+            stream = self._buffer
         else:
             stream = target
         self._stream = stream
-        self._writer = Writer(stream, chunk_size=chunk_size_bytes, compression=CompressionType.ZSTD)
-        self._writer.start(profile=profile, library=LIBRARY)
+        try:
+            self._writer = Writer(stream, chunk_size=chunk_size_bytes, compression=CompressionType.ZSTD)
+            self._writer.start(profile=profile, library=LIBRARY)
+        except BaseException:
+            if self._owned_file is not None:
+                self._owned_file.close()
+            raise
         self._wall_time_ns = wall_time_ns
         self._flush_period_ns = round(flush_period_s * NS_PER_S)
         self._last_flush_ns = wall_time_ns()
@@ -228,12 +241,16 @@ class Recorder:
         finally:
             if self._owned_file is not None:
                 self._owned_file.close()
+            if self._buffer is not None:
+                self._buffer.detach()
 
     def _simulate_crash(self) -> None:
         """For tests (logs.testing): stop as a killed process would, leaving the file unfinished."""
         self._closed = True
         if self._owned_file is not None:
             self._owned_file.close()
+        if self._buffer is not None:
+            self._buffer.detach()
 
     @property
     def closed(self) -> bool:

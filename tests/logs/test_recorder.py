@@ -64,6 +64,17 @@ def test_round_trip_through_a_file_and_mcaps_own_reader(tmp_path: Path) -> None:
     assert all(c.compression == "zstd" for c in summary.chunk_indexes)
 
 
+def test_an_unbuffered_stream_is_finished_and_left_open(tmp_path: Path) -> None:
+    path = tmp_path / "raw.mcap"
+    with path.open("wb", buffering=0) as raw:
+        with Recorder(raw) as recorder:
+            _write_examples(recorder)
+        assert not raw.closed
+    contents = read_log(path)
+    assert contents.indexed
+    assert len(contents.messages) == len(EXAMPLE_PAYLOADS)
+
+
 def test_channels_are_registered_on_first_use_only() -> None:
     buf = io.BytesIO()
     with Recorder(buf) as recorder:
