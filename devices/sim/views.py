@@ -1,0 +1,152 @@
+"""What the three cameras see: the scene of A and B drawn through each camera's orthographic model.
+
+C1 (top, on W1): x = W1.x + (u - uc) * delta, y = W1.y + (v - vc) * delta, focal plane at z = W1.z; every
+surface is blurred by its own defocus. C2 (front) and C3 (side) are fixed, rotated by their true
+(paper-calibrated) angles against W1, and see B's back-lit silhouette.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from devices.sim.config import PartsConfig, SideCameraConfig, StainConfig, TopCameraConfig
+from devices.sim.geometry import Pose
+from devices.sim.render import (
+    NoiseBank,
+    finish,
+    illumination_field,
+    paint_half_plane,
+    paint_ring,
+    paint_spot_on_ring,
+)
+from devices.sim.trial import Stain
+
+
+@dataclass(frozen=True)
+class FrameConditions:
+    """Per-frame disturbances: light level (multiplicative, 1 = nominal) and image offset (px)."""
+
+    light: float = 1.0
+    offset_px: tuple[float, float] = (0.0, 0.0)
+
+
+def defocus_sigma_px(cfg: TopCameraConfig, dz_um: float) -> float:
+    """Blur sigma (px) of a surface `dz_um` from C1's focal plane.
+
+    Quadratic inside the depth of field (sigma_in_focus at 0, sigma_at_dof at the DOF edge), then linear
+    growth per um beyond it, capped.
+    """
+    dof = cfg.depth_of_field_um
+    a = abs(dz_um)
+    if a <= dof:
+        sigma = cfg.sigma_in_focus_px + (cfg.sigma_at_dof_px - cfg.sigma_in_focus_px) * (a / dof) ** 2
+    else:
+        sigma = cfg.sigma_at_dof_px + cfg.blur_px_per_um * (a - dof)
+    return min(sigma, cfg.sigma_max_px)
+
+
+class TopView:
+    """Renders C1 frames: B's top (its outer disc), counterbore floor and hole, then A's ring and stains."""
+
+    def __init__(
+        self, cfg: TopCameraConfig, parts: PartsConfig, stains: StainConfig, noise: NoiseBank
+    ) -> None:
+        self._cfg, self._parts, self._noise = cfg, parts, noise
+        self._stain_level, self._stain_softness = stains.level, stains.edge_softness
+        self._illumination = illumination_field(cfg.shape, cfg.illumination_gradient)
+
+    def render(
+        self,
+        w1_mm: Sequence[float],
+        a: Pose | None,
+        b: Pose,
+        stains: Sequence[Stain],
+        cond: FrameConditions,
+        rng: np.random.Generator,
+    ) -> np.ndarray:
+        """One (rows, cols) uint8 frame with C1 at world `w1_mm` = (x, y, z) and the parts at their poses."""
+        cfg, parts = self._cfg, self._parts
+        rows, cols = cfg.shape
+        mm_per_px = cfg.um_per_px / 1000.0
+        uc, vc = (cols - 1) / 2.0 + cond.offset_px[0], (rows - 1) / 2.0 + cond.offset_px[1]
+        x0, y0, z0 = w1_mm
+
+        def px(p: np.ndarray) -> tuple[float, float]:
+            return uc + (p[0] - x0) / mm_per_px, vc + (p[1] - y0) / mm_per_px
+
+        def sigma(p: np.ndarray) -> float:
+            return defocus_sigma_px(cfg, (p[2] - z0) * 1000.0)
+
+        k = cond.light
+        img = np.full(cfg.shape, cfg.background_level * k, dtype=np.float32)
+        top = b.origin_mm + parts.b_counterbore_depth_mm * b.normal
+        floor = b.origin_mm
+        s_top, s_floor = sigma(top), sigma(floor)
+        paint_ring(img, *px(top), parts.b_outer_radius_mm / mm_per_px, None, s_top, cfg.b_top_level * k)
+        paint_ring(img, *px(floor), parts.b_counterbore_radius_mm / mm_per_px, None, s_floor,
+                   cfg.b_floor_level * k)
+        paint_ring(img, *px(floor), parts.b_hole_radius_mm / mm_per_px, None, s_floor, cfg.b_hole_level * k)
+        if a is not None:
+            upper = a.origin_mm + parts.a_thickness_mm * a.normal
+            au, av = px(upper)
+            r_out, r_in = parts.a_outer_radius_mm / mm_per_px, parts.a_inner_radius_mm / mm_per_px
+            s_a = sigma(upper)
+            paint_ring(img, au, av, r_out, r_in, s_a, cfg.a_level * k)
+            for stain in stains:
+                p = upper + a.rotation @ np.array([stain.x_mm, stain.y_mm, 0.0])
+                su, sv = px(p)
+                radius = stain.radius_mm / mm_per_px
+                soft = self._stain_softness * radius
+                paint_spot_on_ring(img, (su, sv, radius, soft), (au, av, r_out, r_in), s_a,
+                                   self._stain_level * k)
+        return finish(img, self._illumination, self._noise.sample(rng, cfg.noise_sigma_levels))
+
+
+def camera_rotation(beta_deg: Sequence[float]) -> np.ndarray:
+    """R = Rz(beta_z) Ry(beta_y) Rx(beta_x) of a camera against W1, from (beta_x, beta_y, beta_z) in deg."""
+    bx, by, bz = beta_deg
+    matrix: np.ndarray = Rotation.from_euler("ZYX", [bz, by, bx], degrees=True).as_matrix()
+    return matrix
+
+
+class SideView:
+    """Renders C2 (front, optic axis along +y) or C3 (side, along +x) frames: B's silhouette.
+
+    B's edge is the trace of B's top-surface plane in the camera's mid-plane through B's top centre, so
+    its image angle from +u toward +v is atan(n'_x / n'_z) (C2) or atan(n'_y / n'_z) (C3), n' = R @ n_B.
+    """
+
+    def __init__(self, cfg: SideCameraConfig, kind: Literal["c2", "c3"], view_centre_mm: np.ndarray,
+                 parts: PartsConfig, noise: NoiseBank) -> None:
+        self._cfg, self._kind, self._parts, self._noise = cfg, kind, parts, noise
+        self._view_centre = np.asarray(view_centre_mm, dtype=float)
+        self.rotation = camera_rotation(cfg.beta_deg)
+        self._illumination = illumination_field(cfg.shape, cfg.illumination_gradient)
+
+    def edge_px_and_angle(self, b: Pose) -> tuple[float, float, float]:
+        """(u, v) of B's top centre and the edge angle (rad, from +u toward +v) in this view, no offsets."""
+        cfg = self._cfg
+        rows, cols = cfg.shape
+        mm_per_px = cfg.um_per_px / 1000.0
+        top = b.origin_mm + self._parts.b_counterbore_depth_mm * b.normal
+        q = self.rotation @ (top - self._view_centre)
+        n = self.rotation @ b.normal
+        lateral, n_lateral = (q[0], n[0]) if self._kind == "c2" else (q[1], n[1])
+        u = (cols - 1) / 2.0 + lateral / mm_per_px
+        v = (rows - 1) / 2.0 - q[2] / mm_per_px
+        return u, v, math.atan(n_lateral / n[2])
+
+    def render(self, b: Pose, cond: FrameConditions, rng: np.random.Generator) -> np.ndarray:
+        """One (rows, cols) uint8 frame of B at pose `b`."""
+        cfg = self._cfg
+        u, v, angle = self.edge_px_and_angle(b)
+        img = np.full(cfg.shape, cfg.background_level * cond.light, dtype=np.float32)
+        paint_half_plane(img, u + cond.offset_px[0], v + cond.offset_px[1], angle, cfg.blur_sigma_px,
+                         cfg.body_level * cond.light)
+        return finish(img, self._illumination, self._noise.sample(rng, cfg.noise_sigma_levels))
