@@ -292,29 +292,47 @@ def _scan_indexed(
 def _scan_streaming(buf: bytes, report: ScanReport) -> Iterator[McapRecord]:
     position = len(MAGIC)
     end = len(buf)
+    data_complete = False  # past DataEnd: only the summary (copies and indexes) follows
     while True:
         if position == end:
             report.truncated_at = position
-            report.problems.append(f"the file ends at byte {end} without a footer: the run did not finish it")
+            lost = "only its summary is lost" if data_complete else "the run did not finish it"
+            report.problems.append(f"the file ends at byte {end} without a footer: {lost}")
             return
         try:
             record, next_position = parse_record(buf, position, end)
             if isinstance(record, Chunk):
                 inner = chunk_records(record, position)
         except BadRecordError as exc:
+            if data_complete and buf[-len(MAGIC) :] == MAGIC:
+                # Damage in the summary of a file that still ends like a finished one (so it was
+                # not cut) costs nothing here: every message has been read.
+                report.problems.append(f"damaged summary, ignored: {exc}")
+                return
             report.truncated_at = exc.offset
             report.problems.append(f"stopped reading: {exc}")
             return
         position = next_position
+        if data_complete:
+            if isinstance(record, Footer):
+                _check_closing_magic(buf, position, report)
+                return
+            continue  # the summary repeats schemas and channels already read
         if isinstance(record, Chunk):
             report.chunks += 1
             yield from inner
         elif isinstance(record, (Schema, Channel, Message, Metadata, Attachment)):
             yield record
+        elif isinstance(record, DataEnd):
+            data_complete = True
         elif isinstance(record, Footer):
-            if buf[position : position + len(MAGIC)] != MAGIC:
-                report.truncated_at = position
-                report.problems.append(
-                    f"the file is cut after its footer, in the closing MCAP magic at byte {position}"
-                )
+            _check_closing_magic(buf, position, report)
             return
+
+
+def _check_closing_magic(buf: bytes, position: int, report: ScanReport) -> None:
+    if buf[position : position + len(MAGIC)] != MAGIC:
+        report.truncated_at = position
+        report.problems.append(
+            f"the file is cut after its footer, in the closing MCAP magic at byte {position}"
+        )

@@ -69,6 +69,17 @@ def test_a_damaged_chunk_is_skipped_when_the_index_is_good(success_log: tuple[by
     assert {m.topic for m in contents.messages} <= set(whole.topics)
 
 
+def test_a_damaged_summary_falls_back_to_streaming(success_log: tuple[bytes, SyntheticRun]) -> None:
+    data, _ = success_log
+    damaged = bytearray(data)
+    damaged[-60] ^= 0xFF  # inside the summary section, which its CRC covers
+    contents = read_log(bytes(damaged))
+    assert not contents.indexed
+    assert not contents.truncated
+    assert contents.problems[0] == "index not used: summary section fails its CRC check; read by streaming"
+    assert contents.messages == read_log(data).messages
+
+
 def test_damage_in_an_unfinished_file_stops_the_stream_there(crashed_log: tuple[bytes, SyntheticRun]) -> None:
     data, _ = crashed_log
     damaged = bytearray(data)
