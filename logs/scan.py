@@ -45,6 +45,7 @@ MAGIC = b"\x89MCAP0\r\n"
 RECORD_PREFIX_BYTES = 9  # opcode (1) + length (8)
 FOOTER_BODY_BYTES = 20  # summary_start (8) + summary_offset_start (8) + summary_crc (4)
 FOOTER_RECORD_BYTES = RECORD_PREFIX_BYTES + FOOTER_BODY_BYTES
+MAX_CHUNK_BYTES = 1 << 30  # the recorder's chunks are about 1 MiB; anything near this is damage
 
 _PARSERS: dict[int, Callable[[ReadDataStream, int], McapRecord]] = {
     Opcode.HEADER: lambda s, n: Header.read(s),
@@ -120,6 +121,11 @@ def parse_record(buf: bytes, offset: int, end: int, *, base: int = 0) -> tuple[M
 
 def chunk_records(chunk: Chunk, offset: int) -> list[McapRecord]:
     """Decompress `chunk` (found at file `offset`) and parse the schemas, channels and messages in it."""
+    if chunk.uncompressed_size > MAX_CHUNK_BYTES:
+        # a damaged size field must not make us allocate gigabytes
+        raise BadRecordError(
+            offset, f"chunk at byte {offset} claims {chunk.uncompressed_size} bytes uncompressed"
+        )
     try:
         if chunk.compression == "zstd":
             data = zstandard.ZstdDecompressor().decompress(

@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import io
+import random
 from pathlib import Path
 
 import pytest
 
 from logs.reader import LogError, read_log
+from logs.recover import recover
 from logs.testing import SyntheticRun
 
 
@@ -128,3 +130,26 @@ def test_missing_file_is_a_log_error(tmp_path: Path) -> None:
 def test_log_error_is_a_value_error() -> None:
     with pytest.raises(ValueError, match="empty"):
         read_log(b"")
+
+
+def test_random_damage_never_raises(
+    tmp_path: Path, success_log: tuple[bytes, SyntheticRun], crashed_log: tuple[bytes, SyntheticRun]
+) -> None:
+    rng = random.Random(11)
+    for data in (success_log[0], crashed_log[0]):
+        for _ in range(60):
+            damaged = bytearray(data)
+            start = rng.randrange(8, len(data))  # past the magic: with a bad magic it is no MCAP at all
+            for i in range(start, min(len(data), start + rng.choice([1, 4, 32]))):
+                damaged[i] = rng.randrange(256)
+            contents = read_log(bytes(damaged))
+            assert contents.truncated or contents.problems or contents.messages  # an answer, no exception
+            path = tmp_path / "damaged.mcap"
+            path.write_bytes(bytes(damaged))
+            recover(path, tmp_path / "recovered.mcap")
+            assert read_log(tmp_path / "recovered.mcap").truncated is False
+
+
+def test_a_cut_at_zero_bytes_is_empty_not_truncated(success_log: tuple[bytes, SyntheticRun]) -> None:
+    with pytest.raises(LogError, match="empty"):
+        read_log(success_log[0][:0])
