@@ -91,12 +91,33 @@ def _grid(shape: tuple[int, int], roi: Roi | None) -> tuple[np.ndarray, np.ndarr
     return u, v
 
 
+# Edge profile: "gaussian" (the Gaussian CDF, with pixel integration) or "smoothstep" (the simulator's
+# devices.sim.render approximation: 3t^2 - 2t^3 over a ramp 4.26 sigma wide). Switch with `use_edge_model`.
+_EDGE_MODEL = ["gaussian"]
+_RAMP_PER_SIGMA = 4.26
+
+
+def use_edge_model(model: str) -> None:
+    """Select the edge profile of all later renders: "gaussian" or "smoothstep"."""
+    if model not in ("gaussian", "smoothstep"):
+        raise ValueError(f"unknown edge model {model!r}")
+    _EDGE_MODEL[0] = model
+
+
+def edge_cdf(x_px: np.ndarray, blur_px: float) -> np.ndarray:
+    """Coverage (0..1) at signed distance ``x_px`` inside an edge blurred by ``blur_px``."""
+    if _EDGE_MODEL[0] == "smoothstep":
+        t = np.clip(x_px / (max(blur_px, 1e-3) * _RAMP_PER_SIGMA) + 0.5, 0.0, 1.0)
+        return t * t * (3.0 - 2.0 * t)
+    return ndtr(x_px / math.sqrt(blur_px**2 + 1.0 / 12.0))
+
+
 def _disc_alpha(dist: np.ndarray, radius_px: float, blur_px: float) -> np.ndarray:
     """Coverage (0..1) of a blurred disc given the distance map to its centre."""
     s = math.sqrt(blur_px**2 + 1.0 / 12.0)
     alpha = (dist < radius_px).astype(np.float64)
     band = np.abs(dist - radius_px) < 7.0 * s + 1.0
-    alpha[band] = ndtr((radius_px - dist[band]) / s)
+    alpha[band] = edge_cdf(radius_px - dist[band], blur_px)
     return alpha
 
 
@@ -169,14 +190,14 @@ def render_side(
     uc = (shape[1] - 1) / 2.0
     # Signed distance below the edge line (positive inside B's body, toward +v).
     dist = ((v - scene.v_at_center_px) - math.tan(t) * (u - uc)) * math.cos(t)
-    s = math.sqrt(scene.blur_px**2 + 1.0 / 12.0)
-    body = ndtr(dist / s)
+    s = scene.blur_px
+    body = edge_cdf(dist, s)
     if scene.body_u_range is not None:
         lo, hi = scene.body_u_range
-        body = body * ndtr((u - lo) / s) * ndtr((hi - u) / s)
+        body = body * edge_cdf(u - lo, s) * edge_cdf(hi - u, s)
     img = LEVEL_SIDE_BACKGROUND * (1.0 - body) + LEVEL_SIDE_BODY * body
     for u0, v0, u1, v1 in scene.extra_dark_rects:
-        rect = ndtr((u - u0) / s) * ndtr((u1 - u) / s) * ndtr((v - v0) / s) * ndtr((v1 - v) / s)
+        rect = edge_cdf(u - u0, s) * edge_cdf(u1 - u, s) * edge_cdf(v - v0, s) * edge_cdf(v1 - v, s)
         img = img * (1.0 - rect) + LEVEL_SIDE_BODY * rect
     return _finish(img, u, v, shape, scene.light_gain, scene.illumination, scene.noise_sigma, rng)
 
