@@ -65,6 +65,7 @@ class CellContext:
     emit: Emit = _discard
     emit_frame: EmitFrame = _discard_frame
     failures: list[FailureRecord] = field(default_factory=list)
+    blackboard_writes: list[tuple[str, Any, Any, str]] = field(default_factory=list)
 
     def now_s(self) -> float:
         """Run time in seconds."""

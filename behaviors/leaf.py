@@ -53,7 +53,10 @@ class CellLeaf(py_trees.behaviour.Behaviour):
         return self.bb.get(key)
 
     def set(self, key: str, value: Any) -> None:
+        """Write a blackboard key; the change (old, new, writer) is kept for the log."""
+        old = self.bb.get(key) if self.bb.exists(key) else None
         self.bb.set(key, value, overwrite=True)
+        self.ctx.blackboard_writes.append((key, old, value, self.name))
 
     def fail(self, reason: str, message: str) -> Status:
         """Return FAILURE with a machine-readable reason, recorded for the log."""

@@ -68,7 +68,7 @@ def measure_a_attitude(prep: Preparation, process: ProcessParams) -> Behaviour:
         children.append(_ltmi(f"MeasureP{i}", _guide_point("a/center_mm", i, process.guide_distance_mm),
                               f"a/p{i}", ("a/center_mm",), process.ltmi_retries))
     children += [ComputeAttitudeTarget("AttitudeTarget"), ComputeAPlane("APlane")]
-    return StageTimer("measure_A", Sequence("MeasureA", memory=True, children=children))
+    return StageTimer("attitude_measure", Sequence("MeasureA", memory=True, children=children))
 
 
 def attitude_servo(control: ControlParams, process: ProcessParams, cal: CellCalibration) -> Behaviour:
@@ -100,7 +100,7 @@ def measure_b(prep: Preparation, process: ProcessParams) -> Behaviour:
               ("b/center_mm",), process.ltmi_retries),
         ComputeBFloor("BFloor"),
     ]
-    return StageTimer("measure_B", Sequence("MeasureB", memory=True, children=children))
+    return StageTimer("b_measure", Sequence("MeasureB", memory=True, children=children))
 
 
 def coarse_alignment(process: ProcessParams) -> Behaviour:
@@ -174,7 +174,7 @@ def measure_p2_prime(process: ProcessParams) -> Behaviour:
         return (float(c[0] + dx * np.cos(angle) - dy * np.sin(angle)),
                 float(c[1] + dx * np.sin(angle) + dy * np.cos(angle)))
 
-    return StageTimer("measure_P2prime", Sequence("MeasureP2Prime", memory=True, children=[
+    return StageTimer("p2_measure", Sequence("MeasureP2Prime", memory=True, children=[
         _ltmi("MeasureP2Prime", point, "depth/a_point", ("b/floor_point", "b/center_mm"), process.ltmi_retries),
         ComputeDepthTarget("DepthTarget"),
     ]))

@@ -103,6 +103,21 @@ def _cmd_logs_recover(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _cmd_calibrate(args: argparse.Namespace) -> int:
+    from cell.calibrate_sim import calibrate_simulated_cell
+
+    config = load_config(args.config)
+    calibration = calibrate_simulated_cell(config, args.seed, progress=None if args.json else sys.stderr.write)
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    calibration.save(out)
+    if args.json:
+        _print_json({"file": str(out), **calibration.to_dict()})
+    else:
+        sys.stdout.write(f"calibration written to {out}\n{calibration.to_json()}\n")
+    return EXIT_OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="cell", description="microcell: micro-assembly cell controller")
     parser.add_argument("-v", "--verbose", action="store_true", help="log progress to stderr")
@@ -130,6 +145,13 @@ def build_parser() -> argparse.ArgumentParser:
     tree.add_argument("--format", choices=("text", "dot"), default="text")
     tree.add_argument("--config")
     tree.set_defaults(func=_cmd_tree)
+
+    calibrate = sub.add_parser("calibrate", help="calibrate the cell and write the calibration file")
+    calibrate.add_argument("--config")
+    calibrate.add_argument("--seed", type=int, default=0, help="seed of the calibration session")
+    calibrate.add_argument("--out", default="calibration.json")
+    calibrate.add_argument("--json", action="store_true")
+    calibrate.set_defaults(func=_cmd_calibrate)
 
     logs = sub.add_parser("logs", help="log utilities")
     logs_sub = logs.add_subparsers(dest="logs_command", required=True)

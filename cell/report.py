@@ -6,9 +6,7 @@ from rich.console import Console
 from rich.table import Table
 
 from cell.runner import RunResult
-
-PAPER_STAGE_S = {"measure_A": 53.0, "attitude_servo": 13.0, "measure_B": 58.0, "coarse": 10.0,
-                 "refocus": 18.0, "fine_centre": 11.0, "measure_P2prime": 35.0, "fine_depth": 14.0}
+from logs.replay import PAPER_STAGES_S
 
 
 def print_run(result: RunResult, console: Console | None = None) -> None:
@@ -21,7 +19,7 @@ def print_run(result: RunResult, console: Console | None = None) -> None:
                   f"{result.wall_time_s:.2f} s wall; log {result.log}")
     stages = Table("stage", "sim s", "paper s", title="Stage times")
     for name, seconds in result.stages.items():
-        paper = PAPER_STAGE_S.get(name)
+        paper = PAPER_STAGES_S.get(name)
         stages.add_row(name, f"{seconds:.1f}", f"{paper:.0f}" if paper else "")
     console.print(stages)
     errors = Table("error", "measured", "true", "paper bound", title="Final errors")
