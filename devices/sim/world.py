@@ -284,14 +284,17 @@ class World:
         s = lo if hi > 0.0 else 0.0
         target = rel0.origin_mm + s * (rel1.origin_mm - rel0.origin_mm)
         self._a_slip_mm = self._a_slip_mm + b1.rotation @ (target - rel1.origin_mm)
+        tilted = False
         if not self._in_contact:
             self._in_contact = True
             self.collisions += 1
             self._tilt_on_contact(t1)
-        # Whatever still penetrates (after a tilt, or a start inside contact) is pushed out along B's normal.
+            tilted = True
+        # Whatever still penetrates (after a tilt, or a start inside contact) is pushed out along B's normal;
+        # after a tilt A is also re-seated onto B (it pivoted about the contact, it did not jump off).
         rel = b1.relative(self.a_pose(t1))
         pen, _ = self._penetration_mm(rel)
-        if pen > 0.0:
+        if pen > 0.0 or tilted:
             self._a_slip_mm = self._a_slip_mm + b1.normal * pen
 
     def _tilt_on_contact(self, t_ns: int) -> None:

@@ -1,0 +1,161 @@
+"""The simulated cell: all devices on one seeded world, with faults applied at their times."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from devices.clock import Clock
+from devices.protocols import CellDevices
+from devices.sim.cameras import SimCamera
+from devices.sim.config import SimConfig
+from devices.sim.disturbance import FrameDisturbance
+from devices.sim.faults import FaultSpec, parse_faults
+from devices.sim.glue import Glue, SimUvLamp, SimVacuum
+from devices.sim.ltmi import SimLtmi
+from devices.sim.render import NoiseBank
+from devices.sim.stages import SimStage
+from devices.sim.trial import Preparation, Trial, draw_trial, preparation
+from devices.sim.truth import assembly_truth, state_truth
+from devices.sim.views import SideView, TopView
+from devices.sim.world import World
+
+# Child generators of the trial seed, spawned in this fixed order (append new ones at the end only, so
+# that existing streams, and thus existing trials, stay as they are).
+_STREAMS = ("trial", "stain_fault", "w1", "w4", "w5", "c1", "c2", "c3", "ltmi", "glue", "noise_bank")
+
+
+class SimCell:
+    """A simulated assembly cell, deterministic for (config, seed, faults, the sequence of calls).
+
+    Args:
+        config: the cell's physics.
+        seed: the trial seed (part poses, B's offset, stains, LTMI bias, noise).
+        clock: the run's clock (the runner advances it; devices only read it).
+        faults: fault specs `name[@time_s][:device]` or FaultSpec (see devices.sim.faults).
+
+    Attributes:
+        devices: the devices, as the tree sees them.
+        nominal: what the operator knows of the preparation (not truth).
+    """
+
+    def __init__(self, config: SimConfig, seed: int, clock: Clock,
+                 faults: Sequence[str | FaultSpec] = ()) -> None:
+        self.config, self.seed, self.clock = config, seed, clock
+        self.faults = parse_faults(faults)
+        root = np.random.Generator(np.random.PCG64(seed))
+        rng = dict(zip(_STREAMS, root.spawn(len(_STREAMS)), strict=True))
+        forced_stains = any(f.name == "stain" for f in self.faults)
+        self.trial: Trial = draw_trial(config, rng["trial"], rng["stain_fault"], forced_stains)
+        self.nominal: Preparation = preparation(config, self.trial)
+
+        def sync() -> None:
+            self.world.sync()
+
+        nominal = self.nominal
+        self.w1 = SimStage("w1", config.w1.axes(), nominal.w1_start, clock, rng["w1"], before_command=sync)
+        self.w4 = SimStage("w4", config.w4.axes(), nominal.w4_start, clock, rng["w4"], before_command=sync)
+        self.w5 = SimStage("w5", config.w5.axes(), nominal.w5_start, clock, rng["w5"], before_command=sync)
+        self.world = World(config, self.trial, self.w4, self.w5, clock)
+        self.w4.add_guard(self.world.w4_guard)
+        self.glue = Glue(config.glue, self.world)
+        self.uv = SimUvLamp(self.glue, self.world, clock)
+        self.vacuum = SimVacuum(config.glue, self.glue, self.world, rng["glue"])
+        self.ltmi = SimLtmi(config.ltmi, clock, rng["ltmi"], self.trial.ltmi_bias_um, self.w1, self.world,
+                            self.trial.stains)
+        banks: dict[tuple[int, int], NoiseBank] = {}
+        for shape in (config.c1.shape, config.c2.shape, config.c3.shape):
+            if shape not in banks:
+                banks[shape] = NoiseBank(rng["noise_bank"], shape)  # one bank per frame size, shared
+        view_centre = np.asarray(config.placement.b_nominal_floor_center_mm, dtype=float)
+        view_centre = view_centre + np.array([0.0, 0.0, config.parts.b_counterbore_depth_mm])
+        self._top = TopView(config.c1, config.parts, config.stains, banks[config.c1.shape])
+        self._front = SideView(config.c2, "c2", view_centre, config.parts, banks[config.c2.shape])
+        self._side = SideView(config.c3, "c3", view_centre, config.parts, banks[config.c3.shape])
+        cameras = ("c1", "c2", "c3")
+        self._disturbance = {name: FrameDisturbance(config.disturbances, rng[name]) for name in cameras}
+        self._camera_rng = {name: rng[name] for name in cameras}
+        self.c1 = SimCamera("c1", config.c1.shape, config.c1.um_per_px, config.c1.frame_time_s, clock,
+                            self._render_c1)
+        self.c2 = SimCamera("c2", config.c2.shape, config.c2.um_per_px, config.c2.frame_time_s, clock,
+                            lambda: self._render_side("c2"))
+        self.c3 = SimCamera("c3", config.c3.shape, config.c3.um_per_px, config.c3.frame_time_s, clock,
+                            lambda: self._render_side("c3"))
+        self._estop_ns: int | None = None
+        for fault in self.faults:
+            self._apply(fault)
+        self.devices = CellDevices(w1=self.w1, w4=self.w4, w5=self.w5, c1=self.c1, c2=self.c2, c3=self.c3,
+                                   ltmi=self.ltmi, vacuum=self.vacuum, uv=self.uv)
+
+    # --- what the runner and the evaluator see ---
+    def truth(self) -> dict[str, float | int | bool]:
+        """Assembly errors now: center_um, depth_um, gap_um, attitude_deg, collisions, released_uncured,
+        bonded, cured (see devices.sim.truth.assembly_truth)."""
+        self.world.sync()
+        return assembly_truth(self.config, self.world, self.glue)
+
+    def truth_state(self) -> dict[str, float]:
+        """Every physical state as plain floats (world mm, unit normals, W positions, dose, flags 0/1)."""
+        self.world.sync()
+        stages = {"w1": self.w1, "w4": self.w4, "w5": self.w5}
+        return state_truth(self.world, self.glue, stages, self.uv, self.vacuum, self.clock.now_ns())
+
+    def estop_requested(self, now_ns: int) -> bool:
+        """True once an `estop` fault's time has come (the runner polls this every tick)."""
+        return self._estop_ns is not None and now_ns >= self._estop_ns
+
+    def camera(self, name: str) -> SimCamera:
+        """A camera by name ("c1", "c2", "c3")."""
+        return {"c1": self.c1, "c2": self.c2, "c3": self.c3}[name]
+
+    def stage(self, name: str) -> SimStage:
+        """A stage by name ("w1", "w4", "w5")."""
+        return {"w1": self.w1, "w4": self.w4, "w5": self.w5}[name]
+
+    # --- internals ---
+    def _render_c1(self) -> np.ndarray:
+        self.world.sync()
+        now = self.clock.now_ns()
+        w1 = self.w1.true_position(now)
+        cond = self._disturbance["c1"].draw(now)
+        return self._top.render((w1["x"], w1["y"], w1["z"]), self.world.a_pose(), self.world.b_pose(),
+                                self.trial.stains, cond, self._camera_rng["c1"])
+
+    def _render_side(self, name: str) -> np.ndarray:
+        self.world.sync()
+        cond = self._disturbance[name].draw(self.clock.now_ns())
+        view = self._front if name == "c2" else self._side
+        return view.render(self.world.b_pose(), cond, self._camera_rng[name])
+
+    def _apply(self, fault: FaultSpec) -> None:
+        t, target = fault.at_ns, fault.target()
+        cfg = self.config
+        match fault.name:
+            case "stain":
+                pass  # drawn with the trial
+            case "light-change":
+                self._disturbance[target or "c1"].add_light_step(t, cfg.disturbances.light_change_step)
+            case "vibration":
+                for name in (target,) if target else ("c1", "c2", "c3"):
+                    self._disturbance[name].add_vibration(t, cfg.disturbances.vibration_fault_duration_s)
+            case "ltmi-dropout":
+                self.ltmi.schedule_dropout(t)
+            case "ltmi-dead":
+                self.ltmi.schedule_dead(t)
+            case "camera-drop":
+                self.camera(target or "c1").schedule_drop(t)
+            case "camera-dead":
+                self.camera(target or "c1").schedule_dead(t)
+            case "stage-timeout":
+                self.stage(target or "w4").schedule_timeout(t, cfg.machine.stage_timeout_extra_s)
+            case "stage-stall":
+                self.stage(target or "w4").schedule_stall(t)
+            case "vacuum-loss":
+                self.world.schedule(t, self.vacuum.force_release)
+            case "uv-failure":
+                self.world.schedule(t, self.uv.fail)
+            case "estop":
+                self._estop_ns = t if self._estop_ns is None else min(self._estop_ns, t)
+            case _:
+                raise ValueError(f"No way to apply fault {fault.name!r}")
