@@ -82,10 +82,13 @@ class SimUvLamp:
         self._glue.exposure_off(self._clock.now_ns())
 
     def is_on(self) -> bool:
+        """True while the lamp shines (False after a lamp failure)."""
+        self._world.sync()  # a scheduled lamp failure may have happened since the last call
         return self._glue.exposed()
 
     def dose_s(self) -> float:
         """Seconds of exposure at nominal intensity delivered since the run started."""
+        self._world.sync()
         return self._glue.dose_s(self._clock.now_ns())
 
     def fail(self, t_ns: int) -> None:
@@ -124,6 +127,8 @@ class SimVacuum:
         self._world.release_a(np.zeros(3), uncured=False)
 
     def is_on(self) -> bool:
+        """True while the suction is on (False after a release or a vacuum loss)."""
+        self._world.sync()  # a scheduled vacuum loss may have happened since the last call
         return self._on
 
     def force_release(self, t_ns: int | None = None) -> None:
