@@ -8,7 +8,7 @@ axis's own unit: mm for x, y, z and deg for theta_*.
 
 from __future__ import annotations
 
-from typing import Annotated
+from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
@@ -128,8 +128,11 @@ class PlacementConfig(BaseModel):
     b_offset_z_max_mm: float = Field(default=0.02, ge=0.0, le=1.0, description="uniform +- in z")
     b_tilt_max_deg: float = Field(default=2.0, ge=0.0, le=5.0, description="uniform +- about x and y")
     w1_start_z_jitter_mm: float = Field(
-        default=0.05, ge=0.0, le=1.0, description="W1 starts this far (uniform +-) off A's upper surface"
+        default=0.05, ge=0.0, le=1.0, description="W1 starts this far (uniform +-) off its reference z"
     )
+    w1_start_z_reference: Literal["nominal", "a_true"] = "nominal"
+    """W1's start z before the jitter: A's NOMINAL upper surface (then A's own +-0.2 mm offset adds to
+    the defocus), or A's TRUE upper-surface centre (an operator who pre-focused roughly)."""
 
 
 class StainConfig(BaseModel):

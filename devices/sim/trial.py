@@ -48,6 +48,11 @@ class Preparation:
     w4_start: dict[str, float]
     w5_start: dict[str, float]
 
+    @property
+    def a_top_z_mm(self) -> float:
+        """Alias of `a_upper_z_mm` (A's upper surface is its top)."""
+        return self.a_upper_z_mm
+
 
 def _tilt(rng: np.random.Generator, max_deg: float) -> np.ndarray:
     tx, ty = rng.uniform(-max_deg, max_deg, size=2)
@@ -80,8 +85,12 @@ def draw_trial(cfg: SimConfig, rng: np.random.Generator, stain_rng: np.random.Ge
     b_rotation = _tilt(rng, p.b_tilt_max_deg)
     a_offset = rng.uniform(-p.a_offset_max_mm, p.a_offset_max_mm, size=3)
     a_rotation = _tilt(rng, p.a_tilt_max_deg)
-    a_upper_z = p.a_nominal_lower_center_mm[2] + parts.a_thickness_mm
-    w1_z = a_upper_z + float(rng.uniform(-p.w1_start_z_jitter_mm, p.w1_start_z_jitter_mm))
+    a_lower = np.asarray(p.a_nominal_lower_center_mm, dtype=float) + a_offset
+    if p.w1_start_z_reference == "nominal":
+        w1_reference_z = p.a_nominal_lower_center_mm[2] + parts.a_thickness_mm
+    else:
+        w1_reference_z = float(a_lower[2] + parts.a_thickness_mm * a_rotation[2, 2])
+    w1_z = w1_reference_z + float(rng.uniform(-p.w1_start_z_jitter_mm, p.w1_start_z_jitter_mm))
     bias_um = float(rng.uniform(-cfg.ltmi.bias_max_um, cfg.ltmi.bias_max_um))
     has_stains = bool(rng.random() < s.rate)
     count = int(rng.integers(s.count[0], s.count[1] + 1))
@@ -94,7 +103,7 @@ def draw_trial(cfg: SimConfig, rng: np.random.Generator, stain_rng: np.random.Ge
         r_in = parts.a_inner_radius_mm
         stains = _ring_stains(stain_rng, count, s.fault_diameter_um, r_in - spread_mm, r_in + spread_mm)
     return Trial(
-        a_lower_center_mm=np.asarray(p.a_nominal_lower_center_mm, dtype=float) + a_offset,
+        a_lower_center_mm=a_lower,
         a_rotation=a_rotation,
         b_floor_center_mm=np.asarray(p.b_nominal_floor_center_mm, dtype=float) + b_offset,
         b_rotation=b_rotation,

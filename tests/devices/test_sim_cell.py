@@ -233,3 +233,15 @@ def test_forced_release_shifts_a() -> None:
     cell.w4.move_to({"z": cell.w4.target()["z"] + 1.0})
     settle(clock, cell.w4)
     assert np.linalg.norm(a_center(cell) - before) * 1000.0 == pytest.approx(shift_um)
+
+
+@pytest.mark.parametrize("reference", ["nominal", "a_true"])
+def test_w1_starts_near_its_focus_reference(reference: str) -> None:
+    cfg = SimConfig.model_validate({"placement": {"w1_start_z_reference": reference}})
+    for seed in range(5):
+        cell = SimCell(cfg, seed, SimClock())
+        s = cell.truth_state()
+        a_upper_z = s["a_center_z_mm"] + 0.030 * s["a_normal_z"]
+        ref = 1.53 if reference == "nominal" else a_upper_z
+        assert abs(cell.w1.position()["z"] - ref) <= 0.05
+        assert cell.w1.position()["x"] == 3.0
