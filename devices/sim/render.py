@@ -241,15 +241,15 @@ class NoiseBank:
     """Pre-drawn Gaussian noise, sliced at a random offset per frame (no 1.3 M fresh draws per frame).
 
     Args:
-        rng: draws the bank once.
+        rng: draws the bank once (its own stream: when it is drawn does not matter).
         shape: (rows, cols) of the frames it serves.
         pad_px: extra rows and columns, the range of the random offsets.
     """
 
     def __init__(self, rng: np.random.Generator, shape: tuple[int, int], pad_px: int = 96) -> None:
-        rows, cols = shape
         self.shape = shape
-        self._unit = rng.standard_normal((rows + pad_px, cols + pad_px), dtype=np.float32)
+        self._rng = rng
+        self._unit: np.ndarray | None = None  # drawn at the first frame: cells that never render stay cheap
         self._scaled: dict[float, np.ndarray] = {}
         self._pad = pad_px
 
@@ -257,6 +257,9 @@ class NoiseBank:
         """A (rows, cols) float32 view of noise with standard deviation `sigma_levels` (do not write)."""
         bank = self._scaled.get(sigma_levels)
         if bank is None:
+            if self._unit is None:
+                rows, cols = self.shape
+                self._unit = self._rng.standard_normal((rows + self._pad, cols + self._pad), dtype=np.float32)
             bank = self._unit * np.float32(sigma_levels)
             self._scaled[sigma_levels] = bank
         r0, c0 = (int(k) for k in rng.integers(0, self._pad + 1, size=2))
