@@ -12,7 +12,7 @@ from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-_STRICT = ConfigDict(extra="forbid", frozen=True)
+_STRICT = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 Level = Annotated[float, Field(ge=0.0, le=255.0)]
 """An 8-bit grey level."""
@@ -326,3 +326,18 @@ class SimConfig(BaseModel):
     disturbances: DisturbanceConfig = Field(default_factory=DisturbanceConfig)
     ltmi: LtmiConfig = Field(default_factory=LtmiConfig)
     glue: GlueConfig = Field(default_factory=GlueConfig)
+
+    @model_validator(mode="after")
+    def _check_starts_within_limits(self) -> SimConfig:
+        w4 = self.w4.axes()
+        for axis, value in zip("xyz", self.machine.w4_start_mm, strict=True):
+            if not w4[axis].min <= value <= w4[axis].max:
+                raise ValueError(f"machine.w4_start_mm: {axis} = {value} is outside W4's soft limits "
+                                 f"[{w4[axis].min}, {w4[axis].max}]")
+        w1 = self.w1.axes()
+        a = self.placement.a_nominal_lower_center_mm
+        for axis, value in (("x", a[0]), ("y", a[1]), ("z", a[2] + self.parts.a_thickness_mm)):
+            if not w1[axis].min <= value <= w1[axis].max:
+                raise ValueError(f"placement.a_nominal_lower_center_mm: W1 must start over A, but {axis} = "
+                                 f"{value} is outside W1's soft limits [{w1[axis].min}, {w1[axis].max}]")
+        return self

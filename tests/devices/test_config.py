@@ -33,6 +33,10 @@ def test_frozen() -> None:
         (AxisConfig, {"speed_per_s": 0.0}),
         (PartsConfig, {"a_outer_radius_mm": 1.6}),
         (GlueConfig, {"bond_gap_min_um": 30.0}),
+        (GlueConfig, {"cure_dose_s": float("nan")}),
+        (SimConfig, {"placement": {"a_nominal_lower_center_mm": (3.0, float("inf"), 1.5)}}),
+        (SimConfig, {"machine": {"w4_start_mm": (30.0, 10.0, 5.0)}}),
+        (SimConfig, {"placement": {"w1_start_z_reference": "guess"}}),
     ],
 )
 def test_bad_values_are_refused(model: type, data: dict) -> None:
