@@ -51,9 +51,10 @@ class IncrementalPID:
     def reset(self) -> None:
         self._history = []
 
-    def step(self, error: float) -> float:
-        """Delta u(k) for the error e(k); missing history is taken equal to e(k)."""
-        e = float(error)
+    def step(self, error: float | np.ndarray) -> float:
+        """Delta u(k) for the error e(k) (a number, or an array of one); missing history is taken equal
+        to e(k)."""
+        e = float(np.asarray(error, dtype=float).reshape(-1)[0])
         e1 = self._history[-1] if self._history else e
         e2 = self._history[-2] if len(self._history) > 1 else e1
         self._history = [*self._history[-1:], e]

@@ -29,7 +29,7 @@ class CureGlue(CellLeaf):
         return Status.SUCCESS
 
     def terminate(self, new_status: Status) -> None:
-        if new_status == Status.INVALID and self._ctx is not None:
+        if new_status == Status.INVALID and self.status == Status.RUNNING:
             self.ctx.devices.uv.uv_off()
 
 

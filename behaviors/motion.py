@@ -48,8 +48,9 @@ class MoveStage(CellLeaf):
         return Status.RUNNING
 
     def terminate(self, new_status: Status) -> None:
-        # Interrupted by a higher-priority branch or an abort: do not leave the stage travelling.
-        if new_status == Status.INVALID and self._ctx is not None and self.stage.is_moving():
+        # Interrupted while running (a higher-priority branch or an abort): do not leave the stage
+        # travelling. A leaf that already finished must not stop a motion someone else started.
+        if new_status == Status.INVALID and self.status == Status.RUNNING and self.stage.is_moving():
             self.stage.stop()
 
 

@@ -61,8 +61,11 @@ class ProcessParams(BaseModel):
         default=20.0, gt=0.0, description="A's lower surface above B's top surface after coarse z"
     )
     min_gap_um: float = Field(default=3.0, gt=0.0, description="depth servo never commands a smaller gap")
-    focus_half_range_mm: float = Field(default=0.08, gt=0.0)
-    focus_step_mm: float = Field(default=0.01, gt=0.0)
+    a_focus_half_range_mm: float = Field(
+        default=0.26, gt=0.0, description="A's height is known to +-0.2 mm from the preparation"
+    )
+    b_focus_half_range_mm: float = Field(default=0.08, gt=0.0)
+    focus_step_mm: float = Field(default=0.04, gt=0.0, description="coarse sweep step; the fine one is 1/4")
     ltmi_retries: int = Field(default=3, ge=1, le=20)
     servo_retries: int = Field(default=2, ge=1, le=10)
     reacquire_budget: int = Field(default=2, ge=0, le=20, description="re-acquisitions before fallback")

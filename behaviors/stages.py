@@ -60,7 +60,7 @@ def measure_a_attitude(prep: Preparation, process: ProcessParams) -> Behaviour:
     r_in = process.a_inner_radius_mm
     children: list[Behaviour] = [
         Autofocus("FocusA", lambda leaf: prep.a_top_z_mm, "a/focus_z_mm",
-                  half_range_mm=process.focus_half_range_mm, step_mm=process.focus_step_mm),
+                  half_range_mm=process.a_focus_half_range_mm, step_mm=process.focus_step_mm),
         GrabFrame("GrabA", "c1", "top/frame"),
         MeasureCircle("FindACentre", "top/frame", (0.85 * r_in, 1.15 * r_in), "a/center_px_stage1", "a/center_mm"),
     ]
@@ -92,7 +92,7 @@ def measure_b(prep: Preparation, process: ProcessParams) -> Behaviour:
     children: list[Behaviour] = [
         MoveStage("ViewB", "w1", lambda leaf: dict(view_b)),
         Autofocus("FocusB", lambda leaf: prep.b_floor_z_mm, "b/focus_z_mm",
-                  half_range_mm=process.focus_half_range_mm, step_mm=process.focus_step_mm),
+                  half_range_mm=process.b_focus_half_range_mm, step_mm=process.focus_step_mm / 2),
         RecordPosition("RememberViewB", "w1", "w1/view_b"),
         GrabFrame("GrabB", "c1", "top/frame"),
         MeasureCircle("FindBCentre", "top/frame", (0.85 * r_hole, 1.15 * r_hole), "b/center_px", "b/center_mm"),
@@ -136,8 +136,8 @@ def refocus(process: ProcessParams) -> Behaviour:
     """Stage II: top view back over B and refocused on A (now just above B)."""
     return StageTimer("refocus", Sequence("Refocus", memory=True, children=[
         MoveStage("ViewAB", "w1", from_blackboard("w1/view_b"), reads=("w1/view_b",)),
-        Autofocus("FocusAB", _approach_focus_z(process), "ab/focus_z_mm", half_range_mm=0.04,
-                  step_mm=process.focus_step_mm, reads=("b/floor_center_z_mm",)),
+        Autofocus("FocusAB", _approach_focus_z(process), "ab/focus_z_mm", half_range_mm=0.08,
+                  step_mm=process.focus_step_mm / 2, reads=("b/floor_center_z_mm",)),
     ]))
 
 

@@ -33,7 +33,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
     config = load_config(args.config)
     try:
-        faults = [parse_fault(spec).spec for spec in args.fault]
+        faults = [spec for spec in args.fault if parse_fault(spec)]
     except ValueError as error:
         raise UsageError(str(error)) from None
     out = Path(args.out) if args.out else Path("runs") / f"run-seed{args.seed}.mcap"

@@ -234,9 +234,15 @@ class Run:
             t0 = time.perf_counter_ns()
             try:
                 tree.tick()
-            except DeviceError as error:
+            except Exception as error:  # noqa: BLE001 - every fault must end in the safe stop
                 failed_leaf = _faulting_leaf(error)
-                reason = f"fault:{error.device}:{error.code}"
+                if isinstance(error, DeviceError):
+                    reason = f"fault:{error.device}:{error.code}"
+                else:
+                    reason = f"fault:software:{type(error).__name__}"
+                    log.exception("software fault in %s", failed_leaf)
+                    self.rec.log("ERROR", f"{reason} in {failed_leaf}: {error!r}", self._log_time(),
+                                 name="cell.runner")
                 self.ctx.failures.append(FailureRecord(failed_leaf or "?", "", reason, str(error),
                                                        self.clock.now_ns()))
                 self._after_tick(root, visits, time.perf_counter_ns() - t0)
