@@ -227,36 +227,44 @@ def _near_center(rng: np.random.Generator, spread_px: float) -> tuple[float, flo
 def random_stains(
     rng: np.random.Generator, a_center_px: tuple[float, float], kind: str, *, a_inner_px: float = A_INNER_PX
 ) -> tuple[Stain, ...]:
-    """Stains on A: ``"few"`` = 1-4 blobs of 20-100 um anywhere on the ring, ``"rim"`` = the stain fault,
-    3-6 blobs of 60-150 um straddling A's inner rim, ``"far"`` = 1-3 small blobs (20-60 um) at least
-    60 um away from both rims, ``"none"``."""
+    """Stains on A, drawn like the simulator draws them (devices.sim.trial, StainConfig defaults).
+
+    ``"few"``: 1-3 blobs of 20-100 um uniform over A's ring (the random stains of some trials);
+    ``"rim"``: the stain fault, 3-6 blobs of 60-150 um centred within +-40 um of A's inner rim;
+    ``"far"``: 1-3 blobs of 20-60 um at least 60 um (edge to edge) away from both rims; ``"none"``.
+    Level 40-60, soft edge a quarter of the radius.
+    """
     if kind == "none":
         return ()
-    stains = []
+    um = 1.0 / TOP_UM_PER_PX
     if kind == "rim":
-        count, lo_um, hi_um = int(rng.integers(3, 7)), 60.0, 150.0
+        count, d_range, r_range = (
+            int(rng.integers(3, 7)),
+            (60.0, 150.0),
+            (a_inner_px - 40 * um, a_inner_px + 40 * um),
+        )
     elif kind == "few":
-        count, lo_um, hi_um = int(rng.integers(1, 5)), 20.0, 100.0
+        count, d_range, r_range = int(rng.integers(1, 4)), (20.0, 100.0), (a_inner_px, A_OUTER_PX)
     elif kind == "far":
-        count, lo_um, hi_um = int(rng.integers(1, 4)), 20.0, 60.0
+        count, d_range, r_range = int(rng.integers(1, 4)), (20.0, 60.0), (a_inner_px, A_OUTER_PX)
     else:
         raise ValueError(f"unknown stain kind {kind!r}")
+    stains = []
     for _ in range(count):
-        diameter = rng.uniform(lo_um, hi_um) / TOP_UM_PER_PX
+        diameter = rng.uniform(*d_range) * um
+        lo, hi = r_range
+        if kind == "far":
+            margin = 60.0 * um + diameter / 2.0
+            lo, hi = a_inner_px + margin, A_OUTER_PX - margin
+        r = math.sqrt(rng.uniform(lo**2, hi**2))  # uniform over the annulus' area
         theta = rng.uniform(0.0, 2.0 * math.pi)
-        if kind == "rim":
-            r = a_inner_px + rng.uniform(-0.3, 0.3) * diameter
-        elif kind == "far":
-            margin = 60.0 / TOP_UM_PER_PX + diameter / 2.0
-            r = rng.uniform(a_inner_px + margin, A_OUTER_PX - margin)
-        else:
-            r = rng.uniform(a_inner_px, A_OUTER_PX)
         stains.append(
             Stain(
                 center_px=(a_center_px[0] + r * math.cos(theta), a_center_px[1] + r * math.sin(theta)),
                 diameter_px=float(diameter),
                 level=float(rng.uniform(40.0, 60.0)),
-                softness_px=float(rng.uniform(1.0, 3.0)),
+                # The simulator ramps the edge over a quarter of the radius; as a Gaussian sigma: / 4.26.
+                softness_px=float(0.25 * diameter / 2.0 / 4.26),
             )
         )
     return tuple(stains)
