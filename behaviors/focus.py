@@ -17,11 +17,12 @@ class Autofocus(CellLeaf):
     """Sweep W1 z around `center(leaf)` (mm), score each C1 frame, and end at the sub-step peak.
 
     Two passes: `half_range_mm` at `step_mm`, then +-1.5 steps at step/4 around the coarse peak.
-    Writes the focused z (mm) to `out_key`. FAILURE `focus_not_found` when the peak is not significant.
+    Writes the focused z (mm) to `out_key`. FAILURE `focus_not_found` when the coarse peak lies at an end
+    of the sweep or stands less than `min_contrast` times above the sweep's floor.
     """
 
     def __init__(self, name: str, center: CenterFn, out_key: str, *, half_range_mm: float,
-                 step_mm: float, method: str = "tenengrad", min_significance: float = 3.0,
+                 step_mm: float, method: str = "tenengrad", min_contrast: float = 1.5,
                  reads: tuple[str, ...] = ()) -> None:
         super().__init__(name, reads=reads, writes=(out_key,))
         self.center = center
@@ -29,7 +30,7 @@ class Autofocus(CellLeaf):
         self.half_range_mm = half_range_mm
         self.step_mm = step_mm
         self.method = method
-        self.min_significance = min_significance
+        self.min_contrast = min_contrast
 
     def initialise(self) -> None:
         super().initialise()
@@ -61,20 +62,26 @@ class Autofocus(CellLeaf):
         frame = c1.read_frame()
         self.ctx.emit_frame("c1", frame.image, False, "")
         self._z.append(w1.position()["z"])
-        self._scores.append(focus.measure(frame.image, self.method))
+        # Every second pixel: the focus curve keeps its peak and the measure costs a tenth.
+        self._scores.append(focus.measure(np.ascontiguousarray(frame.image[::2, ::2]), self.method))
         if len(self._z) < len(self._plan):
             self._next_sample()
             return Status.RUNNING
         return self._finish_pass()
 
     def _finish_pass(self) -> Status:
-        found = focus.peak(np.asarray(self._z), np.asarray(self._scores))
-        self.perception("focus", found.significance >= self.min_significance, "",
-                        {"z_mm": found.z_mm, "pass": self._pass, "samples": len(self._z)},
-                        {"significance": found.significance})
-        if self._pass == 1 and found.significance < self.min_significance:
-            return self.fail("focus_not_found",
-                             f"focus peak significance {found.significance:.1f} < {self.min_significance}")
+        scores = np.asarray(self._scores)
+        found = focus.peak(np.asarray(self._z), scores)
+        # Contrast, not the MAD significance: a short sweep around the peak has no flat floor to judge by.
+        contrast = float(scores.max() / max(scores.min(), 1e-12))
+        ok = contrast >= self.min_contrast and not found.at_sweep_end
+        self.perception("focus", ok, "", {"z_mm": found.z_mm, "pass": self._pass, "samples": len(self._z)},
+                        {"significance": found.significance, "contrast": contrast,
+                         "at_sweep_end": found.at_sweep_end})
+        if self._pass == 1 and not ok:
+            where = "at the end of the sweep" if found.at_sweep_end else f"contrast {contrast:.2f}"
+            return self.fail("focus_not_found", f"no focus peak in z {self._z[0]:.3f}..{self._z[-1]:.3f} mm "
+                             f"({where})")
         if self._pass == 1:
             fine = self.step_mm / 4.0
             self._plan = list(np.arange(found.z_mm - 1.5 * self.step_mm, found.z_mm + 1.5 * self.step_mm + 1e-9,

@@ -119,6 +119,8 @@ class Run:
         self._ring: dict[str, collections.deque[tuple[int, np.ndarray]]] = collections.defaultdict(
             lambda: collections.deque(maxlen=FLIGHT_RECORDER_FRAMES))
         self._failures_logged = 0
+        # Frames already kept full size, by id; the array is held so that its id cannot be reused.
+        self._written_full: collections.OrderedDict[int, np.ndarray] = collections.OrderedDict()
         self._epoch_ns = time.time_ns()
 
     # --- the log --------------------------------------------------------------------------
@@ -142,13 +144,27 @@ class Run:
             self.stages[name] = self.stages.get(name, 0.0) + (now - self.stage_start_ns.pop(name)) / NS_PER_S
 
     def _emit_frame(self, camera: str, image: np.ndarray, full: bool, reason: str) -> None:
+        if full and id(image) in self._written_full:
+            return  # a frame several leaves refused is kept once
+        if full:
+            self._remember_full(image)
+            self.rec.frame(camera, image, self._log_time(), full=True, reason=reason)
+            return
         self._ring[camera].append((self._log_time(), image))
-        self.rec.frame(camera, image, self._log_time(), full=full, reason=reason)
+        self.rec.frame(camera, image, self._log_time(), full=False)
+
+    def _remember_full(self, image: np.ndarray) -> None:
+        self._written_full[id(image)] = image
+        while len(self._written_full) > 64:
+            self._written_full.popitem(last=False)
 
     def _dump_flight_recorder(self, why: str) -> None:
+        """The last frames of every camera before the run failed, full size and lossless."""
         for camera, frames in self._ring.items():
             for t_ns, image in frames:
-                self.rec.frame(camera, image, t_ns, full=True, reason=f"before_failure:{why}")
+                if id(image) not in self._written_full:
+                    self._remember_full(image)
+                    self.rec.frame(camera, image, t_ns, full=True, reason=f"before_failure:{why}")
             frames.clear()
 
     def _on_transition(self, change: Transition) -> None:
@@ -182,7 +198,6 @@ class Run:
             handled = handlers_of(node) if node is not None else []
             self._emit("/failure", {"leaf": failure.leaf, "leaf_id": failure.leaf_id, "reason": failure.reason,
                                     "message": failure.message, "handled_by": handled})
-            self._dump_flight_recorder(failure.leaf)
         self._failures_logged = len(self.ctx.failures)
         if self.tick % TRUTH_EVERY_N_TICKS == 0:
             self._emit("/sim/truth", {**self.sim.truth(), **self.sim.truth_state()})
@@ -269,6 +284,8 @@ class Run:
                 outcome = "aborted"
                 break
             self.clock.advance(self.config.run.tick_s)
+        if outcome != "success":
+            self._dump_flight_recorder(failed_leaf or reason)
         truth = self.sim.truth()
         self._emit("/sim/truth", {**truth, **self.sim.truth_state()})
         measured = py_trees.blackboard.Blackboard.storage.get("/measured", {})
