@@ -74,9 +74,9 @@ def coarse_circles(
     gx = cv2.Sobel(small, cv2.CV_32F, 1, 0, ksize=3) / 8.0
     gy = cv2.Sobel(small, cv2.CV_32F, 0, 1, ksize=3) / 8.0
     mag = np.hypot(gx, gy)
-    # Most pixels are flat: the median absolute gradient measures the noise.
-    noise = 1.4826 * float(np.median(np.abs(gx))) + 1e-6
-    strong = float(np.percentile(mag, 99.9))
+    # Most pixels are flat: the median absolute gradient measures the noise (a sparse grid is enough).
+    noise = 1.4826 * float(np.median(np.abs(gx[::3, ::3]))) + 1e-6
+    strong = float(np.percentile(mag[::2, ::2], 99.9))
     thr = max(_EDGE_SNR * noise, _EDGE_RELATIVE * strong)
     rows, cols = np.nonzero(mag > thr)
     if rows.size < 8:
@@ -87,15 +87,16 @@ def coarse_circles(
         rows, cols, m = rows[keep], cols[keep], m[keep]
     du, dv = gx[rows, cols] / m, gy[rows, cols] / m
     lo, hi = r_lo_px / f, r_hi_px / f
-    radii = np.arange(lo, hi + 0.75, 0.75)
+    radii = np.arange(lo, hi + 0.75, 0.75, dtype=np.float32)
     # The gradient points from dark to bright: a dark-inside circle has its centre behind the gradient.
     signs = [1.0, -1.0] if polarity == 0 else [float(polarity)]
     hs, ws = small.shape
     acc = np.zeros(hs * ws, np.float64)
+    cols_f, rows_f = cols.astype(np.float32)[:, None], rows.astype(np.float32)[:, None]
     for s in signs:
-        cu = (cols[:, None] - s * du[:, None] * radii[None, :]).ravel()
-        cv_ = (rows[:, None] - s * dv[:, None] * radii[None, :]).ravel()
-        iu, iv = np.rint(cu).astype(np.int64), np.rint(cv_).astype(np.int64)
+        # float32 and int32 throughout: this is the bulk of the coarse step's arithmetic.
+        iu = np.rint(cols_f - np.float32(s) * du[:, None] * radii).astype(np.int32).ravel()
+        iv = np.rint(rows_f - np.float32(s) * dv[:, None] * radii).astype(np.int32).ravel()
         ok = (iu >= 0) & (iu < ws) & (iv >= 0) & (iv < hs)
         acc += np.bincount(iv[ok] * ws + iu[ok], minlength=hs * ws)
     acc2 = cv2.GaussianBlur(acc.reshape(hs, ws).astype(np.float32), (0, 0), 1.5)

@@ -31,18 +31,31 @@ def fit_circle_geometric(
 
     Gauss-Newton from ``start``; the geometric distance is the statistically right error for edge
     points whose noise is radial, and unlike the algebraic fit it has no bias toward smaller circles.
+    Solved through the 3x3 normal equations: the fit runs a few dozen times per measurement.
     """
     P = np.asarray(points_px, dtype=float)
     x = np.array(start, dtype=float)
     for _ in range(iterations):
-        d = P - x[:2]
-        rho = np.hypot(d[:, 0], d[:, 1])
-        rho = np.where(rho == 0.0, 1e-12, rho)
+        du, dv = P[:, 0] - x[0], P[:, 1] - x[1]
+        rho = np.hypot(du, dv)
+        rho[rho == 0.0] = 1e-12
         res = rho - x[2]
-        J = np.column_stack([-d[:, 0] / rho, -d[:, 1] / rho, -np.ones(len(P))])
-        step, *_ = np.linalg.lstsq(J, -res, rcond=None)
+        cu, cv = du / rho, dv / rho
+        # J = [-cu, -cv, -1]; normal equations J^T J step = -J^T res.
+        JtJ = np.array(
+            [
+                [cu @ cu, cu @ cv, cu.sum()],
+                [cu @ cv, cv @ cv, cv.sum()],
+                [cu.sum(), cv.sum(), float(len(P))],
+            ]
+        )
+        Jtr = np.array([cu @ res, cv @ res, res.sum()])
+        try:
+            step = np.linalg.solve(JtJ, Jtr)
+        except np.linalg.LinAlgError as exc:
+            raise ValueError("degenerate point set: no circle") from exc
         x += step
-        if float(np.abs(step).max()) < 1e-9:
+        if float(np.abs(step).max()) < 1e-7:
             break
     return float(x[0]), float(x[1]), float(x[2])
 

@@ -116,13 +116,16 @@ def _measure_pass(
     polarity: int,
     derivative_sigma_px: float,
     rng: np.random.Generator,
+    start: tuple[float, float, float] | None = None,
 ) -> tuple[tuple[float, float, float], np.ndarray, RayEdges]:
-    """One measuring pass: edge candidates in the radius window, RANSAC, trimmed geometric fit."""
+    """One measuring pass: edge candidates in the radius window, RANSAC (unless a ``start`` circle is
+    already known to be right), trimmed geometric fit."""
     r_lo, r_hi = window
     edges = ray_edge_candidates(img, center, r_lo, r_hi, n_rays, polarity, derivative_sigma_px)
     if len(edges.points_px) < 5:
         raise PerceptionError("no_circle", f"no edge found at radius {r_lo:.1f}-{r_hi:.1f} px")
-    start = _ransac(edges, r_lo, r_hi, rng)
+    if start is None:
+        start = _ransac(edges, r_lo, r_hi, rng)
     circle, inliers = _robust_fit(edges, start)
     return circle, inliers, edges
 
@@ -177,7 +180,10 @@ def measure_circle(
     circle, inliers, edges = _measure_pass(img, c0.center_px, window1, n_rays, pol, DERIVATIVE_SIGMA_PX, rng)
     sigma2 = _matched_sigma_px(edges, inliers, circle[2], DERIVATIVE_SIGMA_PX)
     window2 = (max(r_lo, circle[2] - _PASS2_HALF_WINDOW_PX), min(r_hi, circle[2] + _PASS2_HALF_WINDOW_PX))
-    circle, inliers, edges = _measure_pass(img, (circle[0], circle[1]), window2, n_rays, pol, sigma2, rng)
+    # Pass 2 starts from pass 1's circle: the choice among candidates is made, only the measuring is redone.
+    circle, inliers, edges = _measure_pass(
+        img, (circle[0], circle[1]), window2, n_rays, pol, sigma2, rng, circle
+    )
     inlier_res = circle_residuals(edges.points_px[inliers], circle)
     cu, cv, radius = circle
     if not r_lo <= radius <= r_hi:
