@@ -150,7 +150,8 @@ def fine_centre(control: ControlParams, process: ProcessParams, cal: CellCalibra
     servo = pi_servo("centre", control.centre, np.asarray(cal.J2), "um")
     reacquire = Sequence("Reacquire", memory=True, children=[
         ReacquireBudget("ReacquireBudget", servo),
-        Autofocus("RefocusAB", _w1_z, "ab/focus_z_mm", half_range_mm=0.02, step_mm=0.01),
+        # Near focus already: a short sweep whose curve is flat-topped (depth of field), so a low bar.
+        Autofocus("RefocusAB", _w1_z, "ab/focus_z_mm", half_range_mm=0.04, step_mm=0.02, min_contrast=1.05),
         GrabFrame("RetakeTop", "c1", "top/frame"),
         MatchACentre("RematchA"),
     ])
@@ -208,7 +209,7 @@ def verify(process: ProcessParams) -> Behaviour:
     """After release: look again with the top view and record the controller's own final errors."""
     return StageTimer("verify", Sequence("Verify", memory=True, children=[
         MoveStage("ViewResult", "w1", from_blackboard("w1/view_b"), reads=("w1/view_b",)),
-        Autofocus("FocusResult", _w1_z, "final/focus_z_mm", half_range_mm=0.06, step_mm=0.02),
+        Autofocus("FocusResult", _w1_z, "final/focus_z_mm", half_range_mm=0.08, step_mm=0.02, min_contrast=1.1),
         GrabFrame("GrabResult", "c1", "top/frame"),
         Selector("MeasureResult", memory=True, children=[MatchACentre("MatchResult"),
                                                          FitACentre("FitResult")]),
