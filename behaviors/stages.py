@@ -11,11 +11,11 @@ from py_trees.composites import Parallel, Selector, Sequence
 from py_trees.decorators import Retry
 
 from behaviors.context import Preparation
-from behaviors.focus import Autofocus
+from behaviors.focus import Autofocus, CenterFn
 from behaviors.glue import CheckCured, CureGlue, EnsureVacuumOn, ReleaseVacuum
 from behaviors.imaging import GrabFrame
 from behaviors.leaf import CellLeaf
-from behaviors.ltmi import MeasureLtmiPoint
+from behaviors.ltmi import MeasureLtmiPoint, PointFn
 from behaviors.measure import ComputeAttitudeTarget, FitACentre, MatchACentre, MeasureBAttitude, MeasureCircle
 from behaviors.motion import MoveStage, from_blackboard, move_by
 from behaviors.params import ControlParams, ProcessParams
@@ -37,7 +37,7 @@ Behaviour = py_trees.behaviour.Behaviour
 PROBE_ROTATION_DEG = 20.0  # a retried LTMI point is probed this much further round the same circle
 
 
-def _guide_point(center_key: str, index: int, d_mm: float):  # type: ignore[no-untyped-def]
+def _guide_point(center_key: str, index: int, d_mm: float) -> PointFn:
     """Point P_index (1..3) of eqs (1)-(2) around the centre at `center_key`, turned on each retry."""
 
     def point(leaf: CellLeaf, attempt: int) -> tuple[float, float]:
@@ -47,7 +47,7 @@ def _guide_point(center_key: str, index: int, d_mm: float):  # type: ignore[no-u
     return point
 
 
-def _ltmi(name: str, point, out_key: str, reads: tuple[str, ...], retries: int) -> Behaviour:  # type: ignore[no-untyped-def]
+def _ltmi(name: str, point: PointFn, out_key: str, reads: tuple[str, ...], retries: int) -> Behaviour:
     return Retry(f"Retry[{name}]", MeasureLtmiPoint(name, point, out_key, reads=reads), retries)
 
 
@@ -124,7 +124,7 @@ def coarse_alignment(process: ProcessParams) -> Behaviour:
     ]))
 
 
-def _approach_focus_z(process: ProcessParams):  # type: ignore[no-untyped-def]
+def _approach_focus_z(process: ProcessParams) -> CenterFn:
     def center(leaf: CellLeaf) -> float:
         b_top = leaf.get("b/floor_center_z_mm") + process.b_counterbore_depth_mm
         return float(b_top + process.approach_clearance_um / 1000.0 + process.a_thickness_mm)

@@ -4,19 +4,12 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-from behaviors.context import Preparation
 from cell.calibration import calibrate_cell
 from cell.config import CellConfig
 from devices.clock import SimClock
+from cell.preparation import preparation_of
 from devices.sim import SimCell
 from perception.calibration import CellCalibration
-
-
-def preparation_of(sim: SimCell) -> Preparation:
-    """The operator's preparation facts of a simulated trial, as the tree takes them."""
-    n = sim.nominal
-    return Preparation(a_center_xy_mm=(n.a_center_xy_mm[0], n.a_center_xy_mm[1]), a_top_z_mm=n.a_upper_z_mm,
-                       b_center_xy_mm=(n.b_center_xy_mm[0], n.b_center_xy_mm[1]), b_floor_z_mm=n.b_floor_z_mm)
 
 
 def calibrate_simulated_cell(config: CellConfig, seed: int,

@@ -26,7 +26,7 @@ from perception import circles, edges
 from perception.calibration import CellCalibration
 
 log = logging.getLogger(__name__)
-Progress = Callable[[str], None]
+Progress = Callable[[str], object]
 
 
 @dataclass(frozen=True)
@@ -152,6 +152,6 @@ def calibrate_cell(devices: CellDevices, clock: Clock, prep: Preparation, proces
     j2 = jacobian_j2(devices, clock, process.a_inner_radius_mm, um_per_px, steps.j2_move_mm)
     return CellCalibration(
         ltmi_offset_mm=offset, beta_c2_deg=beta_c2_deg, beta_c3_deg=beta_c3_deg,
-        J1=(tuple(j1[0]), tuple(j1[1])), J2=(tuple(j2[0]), tuple(j2[1])),  # type: ignore[arg-type]
+        J1=(tuple(j1[0]), tuple(j1[1])), J2=(tuple(j2[0]), tuple(j2[1])),
         c1_um_per_px=um_per_px, c2_um_per_px=2.5, c3_um_per_px=2.5, source=source,
     )

@@ -15,11 +15,12 @@ import numpy as np
 import py_trees
 from py_trees.common import Status
 
-from behaviors.context import CellContext, FailureRecord, Preparation
+from behaviors.context import CellContext, FailureRecord
 from behaviors.leaf import CellLeaf
 from behaviors.safety import start_lift, stop_all
 from cell.calibration_store import load_calibration
 from cell.config import CellConfig
+from cell.preparation import preparation_of
 from cell.supervisor import Supervisor, Transition
 from cell.ticklog import VisitRecorder, handlers_of, reason_of, structure
 from cell.tree import ASSEMBLY, SAFE_ABORT, assembly_tree
@@ -227,9 +228,7 @@ class Run:
     def _execute(self, wall_start: float) -> RunResult:
         self._write_metadata()
         self.devices = self.sim.devices
-        nominal = self.sim.nominal
-        prep = Preparation(a_center_xy_mm=tuple(nominal.a_center_xy_mm), a_top_z_mm=nominal.a_top_z_mm,
-                           b_center_xy_mm=tuple(nominal.b_center_xy_mm), b_floor_z_mm=nominal.b_floor_z_mm)
+        prep = preparation_of(self.sim)
         self.ctx = CellContext(self.devices, self.clock, self.calibration, prep, self.config.process,
                                self.config.control, emit=self._emit, emit_frame=self._emit_frame)
         root = assembly_tree(prep, self.config.process, self.config.control, self.calibration)
