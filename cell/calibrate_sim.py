@@ -6,8 +6,8 @@ from collections.abc import Callable
 
 from cell.calibration import calibrate_cell
 from cell.config import CellConfig
-from devices.clock import SimClock
 from cell.preparation import preparation_of
+from devices.clock import SimClock
 from devices.sim import SimCell
 from perception.calibration import CellCalibration
 
