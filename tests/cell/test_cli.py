@@ -1,0 +1,62 @@
+"""The command-line contract: JSON fields, exit codes, clear errors without tracebacks."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from cell.cli import main
+
+
+def test_run_json_contract_and_replay(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    log = tmp_path / "run.mcap"
+    assert main(["run", "--seed", "4", "--json", "--out", str(log)]) == 0
+    result = json.loads(capsys.readouterr().out)
+    for key in ("outcome", "reason", "failed_leaf", "ticks", "sim_time_s", "wall_time_s", "log", "stages",
+                "measured", "truth"):
+        assert key in result
+    assert result["outcome"] == "success"
+    assert set(result["truth"]) >= {"center_um", "depth_um", "attitude_deg", "collisions", "released_uncured"}
+    assert main(["replay", str(log), "--json"]) == 0
+    replay = json.loads(capsys.readouterr().out)
+    assert (replay["outcome"], replay["ticks"], replay["failed_leaf"]) == (
+        result["outcome"], result["ticks"], result["failed_leaf"])
+    assert main(["replay", str(log), "--at-tick", "100"]) == 0
+    assert "Root" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["run", "--fault", "meteor"], "meteor"),
+        (["run", "--config", "/nonexistent/cell.toml"], "cannot read"),
+        (["replay", "/nonexistent/run.mcap"], "run.mcap"),
+        (["run", "--seed", "x"], ""),
+        (["frobnicate"], ""),
+    ],
+)
+def test_bad_usage_exits_2_with_a_clear_message(argv: list[str], message: str,
+                                                capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert message in err
+    assert "Traceback" not in err
+
+
+def test_replay_of_a_foreign_file(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    foreign = tmp_path / "notes.mcap"
+    foreign.write_text("these are not the logs you are looking for\n")
+    assert main(["replay", str(foreign)]) == 2
+    assert "notes.mcap" in capsys.readouterr().err
+
+
+def test_tree_prints_every_stage(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["tree"]) == 0
+    text = capsys.readouterr().out
+    for name in ("MeasureA", "AttitudeServo", "MeasureB", "Coarse", "CentreServo", "DepthServo", "CureRelease",
+                 "SafeAbort"):
+        assert name in text
+    assert main(["tree", "--format", "dot"]) == 0
+    assert capsys.readouterr().out.startswith("digraph")
