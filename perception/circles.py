@@ -56,9 +56,7 @@ class CircleFit:
     n_points: int
 
 
-def _ransac(
-    edges: RayEdges, r_lo: float, r_hi: float, rng: np.random.Generator
-) -> tuple[float, float, float]:
+def _ransac(edges: RayEdges, r_lo: float, r_hi: float, rng: np.random.Generator) -> tuple[float, float, float]:
     """The hypothesis circle with the best truncated-squared-residual (MSAC) support over rays."""
     P = edges.points_px
     m = len(P)
@@ -85,9 +83,7 @@ def _nearest_per_ray(edges: RayEdges, circle: tuple[float, float, float]) -> tup
     return first, res[first]
 
 
-def _robust_fit(
-    edges: RayEdges, start: tuple[float, float, float]
-) -> tuple[tuple[float, float, float], np.ndarray]:
+def _robust_fit(edges: RayEdges, start: tuple[float, float, float]) -> tuple[tuple[float, float, float], np.ndarray]:
     """Geometric fit with iterative trimming; returns the circle and the indices of the inlier points."""
     circle = start
     idx, res = _nearest_per_ray(edges, circle)
@@ -181,20 +177,14 @@ def measure_circle(
     sigma2 = _matched_sigma_px(edges, inliers, circle[2], DERIVATIVE_SIGMA_PX)
     window2 = (max(r_lo, circle[2] - _PASS2_HALF_WINDOW_PX), min(r_hi, circle[2] + _PASS2_HALF_WINDOW_PX))
     # Pass 2 starts from pass 1's circle: the choice among candidates is made, only the measuring is redone.
-    circle, inliers, edges = _measure_pass(
-        img, (circle[0], circle[1]), window2, n_rays, pol, sigma2, rng, circle
-    )
+    circle, inliers, edges = _measure_pass(img, (circle[0], circle[1]), window2, n_rays, pol, sigma2, rng, circle)
     inlier_res = circle_residuals(edges.points_px[inliers], circle)
     cu, cv, radius = circle
     if not r_lo <= radius <= r_hi:
-        raise PerceptionError(
-            "radius_out_of_range", f"fitted radius {radius:.2f} px outside {r_lo:.1f}-{r_hi:.1f} px"
-        )
+        raise PerceptionError("radius_out_of_range", f"fitted radius {radius:.2f} px outside {r_lo:.1f}-{r_hi:.1f} px")
     share = inlier_res.size / n_rays
     if share < min_inlier_share:
-        raise PerceptionError(
-            "too_few_inliers", f"only {share:.0%} of the rays agree (need {min_inlier_share:.0%})"
-        )
+        raise PerceptionError("too_few_inliers", f"only {share:.0%} of the rays agree (need {min_inlier_share:.0%})")
     return CircleFit(
         center_px=(cu + u0, cv + v0),
         radius_px=radius,

@@ -194,9 +194,7 @@ def match(
     tpl = as_float_image(template)
     th, tw = tpl.shape
     if img.shape[0] < th or img.shape[1] < tw:
-        raise ValueError(
-            f"search region {img.shape[1]}x{img.shape[0]} px is smaller than the template {tw}x{th}"
-        )
+        raise ValueError(f"search region {img.shape[1]}x{img.shape[0]} px is smaller than the template {tw}x{th}")
     if float(tpl.std()) == 0.0:
         raise ValueError("template is flat: NCC is undefined")
     R = cv2.matchTemplate(img, tpl, cv2.TM_CCOEFF_NORMED)

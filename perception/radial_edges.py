@@ -45,32 +45,37 @@ class RayEdges:
     radii_px: np.ndarray
     n_rays: int
     n_valid_rays: int
+    polarity: int = 1
 
 
 def edge_width_px(edges: RayEdges, rays: np.ndarray, radius_px: float) -> float | None:
-    """The sigma (px) of the mean derivative peak of ``rays`` around ``radius_px``; None if unclear.
+    """The sigma (px) of the mean derivative peak of ``rays`` at ``radius_px``, from its bright flank.
 
     The rays' edges sit at nearly one radius once a circle is fitted, so their mean derivative is a
-    clean peak; a least-squares parabola through its logarithm above half height gives its sigma.
-    Single-ray estimates near the top are biased low by noise, this one is not.
+    clean peak (single-ray estimates near the top are biased low by noise). Only the flank toward the
+    edge's bright side is used, down to half height: that side is the measured part's own surface
+    (A's ring, B's floor), while the dark side may hold the next part's edge (B's hole rim under A's
+    hole, blurred and merged), which would widen the peak and with it the matched filter.
+    Returns None when the peak is unclear.
     """
     if rays.size < 5:
         return None
     mean = edges.derivative[np.unique(rays)].mean(axis=0)
     k = int(np.argmin(np.abs(edges.radii_px - radius_px)))
-    lo = hi = k
     top = mean[k]
     if not top > 0:
         return None
-    while lo > 0 and mean[lo - 1] > 0.5 * top:
-        lo -= 1
-    while hi < mean.size - 1 and mean[hi + 1] > 0.5 * top:
-        hi += 1
-    if hi - lo < 2:
+    step = 1 if edges.polarity > 0 else -1  # toward the bright side
+    end = k
+    while 0 <= end + step < mean.size and mean[end + step] > 0.5 * top:
+        end += step
+    idx = np.arange(k, end + step, step) if end != k else np.array([k])
+    if idx.size < 3:
         return None
-    x = edges.radii_px[lo : hi + 1] - radius_px
-    curvature = np.polyfit(x, np.log(mean[lo : hi + 1]), 2)[0]
-    return float(np.sqrt(-0.5 / curvature)) if curvature < 0 else None
+    x2 = (edges.radii_px[idx] - radius_px) ** 2
+    # log g = c - x^2 / (2 s^2): a straight line in x^2.
+    slope = np.polyfit(x2, np.log(mean[idx]), 1)[0]
+    return float(np.sqrt(-0.5 / slope)) if slope < 0 else None
 
 
 def _profiles(
@@ -114,9 +119,7 @@ def ray_edge_candidates(
     if not valid.any():
         return RayEdges(np.zeros((0, 2)), np.zeros(0, int), np.zeros(0), angles, prof, radii, n_rays, 0)
     g = (
-        gaussian_filter1d(
-            np.nan_to_num(prof), sigma=derivative_sigma_px / RAY_STEP_PX, order=1, axis=1, mode="nearest"
-        )
+        gaussian_filter1d(np.nan_to_num(prof), sigma=derivative_sigma_px / RAY_STEP_PX, order=1, axis=1, mode="nearest")
         / RAY_STEP_PX
     )
     in_window = (radii >= r_lo_px) & (radii <= r_hi_px)
@@ -135,7 +138,7 @@ def ray_edge_candidates(
     is_peak &= (core >= MIN_RELATIVE_PEAK * ray_max) & (core >= MIN_PEAK_SNR * noise)
     rows, cols = np.nonzero(is_peak)
     if rows.size == 0:
-        return RayEdges(np.zeros((0, 2)), np.zeros(0, int), np.zeros(0), angles, hs, radii, n_rays, 0)
+        return RayEdges(np.zeros((0, 2)), np.zeros(0, int), np.zeros(0), angles, hs, radii, n_rays, 0, polarity)
     cols = cols + 1
     strength = hs[rows, cols]
     # Keep the strongest few per ray: sort by ray, then by strength descending.
@@ -149,4 +152,4 @@ def ray_edge_candidates(
     r = radii[cols] + off * RAY_STEP_PX
     th = angles[rows]
     pts = np.column_stack([center[0] + r * np.cos(th), center[1] + r * np.sin(th)])
-    return RayEdges(pts, rows, strength, angles, hs, radii, n_rays, int(valid.sum()))
+    return RayEdges(pts, rows, strength, angles, hs, radii, n_rays, int(valid.sum()), polarity)

@@ -59,9 +59,7 @@ def _rotation_and_derivatives(b: np.ndarray) -> tuple[np.ndarray, list[np.ndarra
     return Rz @ Ry @ Rx, [Rz @ Ry @ dRx, Rz @ dRy @ Rx, dRz @ Ry @ Rx]
 
 
-def _residuals_and_jacobian(
-    x: np.ndarray, X: np.ndarray, uv: np.ndarray, k: float
-) -> tuple[np.ndarray, np.ndarray]:
+def _residuals_and_jacobian(x: np.ndarray, X: np.ndarray, uv: np.ndarray, k: float) -> tuple[np.ndarray, np.ndarray]:
     """f (2m,) of eq (13), ordered u_1..u_m, v_1..v_m, and its Jacobian Df (2m, 5)."""
     R, dR = _rotation_and_derivatives(x[:3])
     model = k * (X @ R[:2].T + x[3:5])

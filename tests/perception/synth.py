@@ -157,9 +157,7 @@ def render_top(
     if scene.a_center_px is not None:
         au, av = scene.a_center_px
         d_a = np.sqrt((u - au) ** 2 + (v - av) ** 2)
-        ring = _disc_alpha(d_a, scene.a_outer_px, scene.blur_a_px) - _disc_alpha(
-            d_a, scene.a_inner_px, scene.blur_a_px
-        )
+        ring = _disc_alpha(d_a, scene.a_outer_px, scene.blur_a_px) - _disc_alpha(d_a, scene.a_inner_px, scene.blur_a_px)
         img = img * (1.0 - ring) + LEVEL_A * ring
         for stain in scene.stains:
             blur = math.hypot(stain.softness_px, scene.blur_a_px)
@@ -272,7 +270,7 @@ def random_stains(
 
 def random_top_scene(rng: np.random.Generator, kind: str, stains: str = "none") -> TopScene:
     """A random top-view scene. ``kind``: ``"A"`` (A alone, B out of view), ``"B"`` (B alone),
-    ``"A_in_B"`` (A over B, offset up to 30 um, both near focus). ``stains`` as in `random_stains`."""
+    ``"A_in_B"`` (A over B, offset up to 30 um, A in focus, B's floor less so). ``stains`` as in `random_stains`."""
     d = random_disturbance(rng)
     if kind == "A":
         a = _near_center(rng, 60.0)
@@ -300,8 +298,10 @@ def random_top_scene(rng: np.random.Generator, kind: str, stains: str = "none") 
         return TopScene(
             a,
             b,
-            blur_a_px=float(rng.uniform(0.5, 1.5)),
-            blur_b_px=float(rng.uniform(0.5, 2.0)),
+            # Focused on A (at its final depth, 40 um above B's floor): the simulator blurs A by 0.5-1
+            # px and B's floor, beyond the depth of field, by up to ~3 px.
+            blur_a_px=float(rng.uniform(0.5, 1.2)),
+            blur_b_px=float(rng.uniform(1.0, 3.0)),
             stains=random_stains(rng, a, stains),
             light_gain=d.light_gain,
             illumination=d.illumination,

@@ -117,9 +117,7 @@ def test_rotating_points_rotates_normal(
 
 
 @given(st.tuples(coord, coord, coord), angle, angle)
-def test_order_reversal_flips_raw_normal_not_unit_normal(
-    c: tuple[float, float, float], t1: float, t2: float
-) -> None:
+def test_order_reversal_flips_raw_normal_not_unit_normal(c: tuple[float, float, float], t1: float, t2: float) -> None:
     p1, p2, p3 = _spread_points(c, t1, t2)
     np.testing.assert_allclose(cross_normal(p3, p2, p1), -cross_normal(p1, p2, p3), atol=1e-9)
     np.testing.assert_allclose(normal_from_points(p3, p2, p1), normal_from_points(p1, p2, p3), atol=1e-12)
