@@ -27,7 +27,7 @@ class StageTimer(py_trees.decorators.Decorator):
     def initialise(self) -> None:
         self._open = True
         if self._emit:
-            self._emit("/stage", {"stage": self.stage, "event": "start"})
+            self._emit("/stage", {"stage": self.stage, "event": "start", "status": "RUNNING"})
 
     def update(self) -> Status:
         return self.decorated.status

@@ -27,14 +27,15 @@ OBJECT: JsonSchema = {"type": "object"}
 TREE_STATUS: JsonSchema = {"type": "string", "enum": ["SUCCESS", "FAILURE", "RUNNING", "INVALID"]}
 
 
-def _record(title: str, properties: dict[str, JsonSchema], *, closed: bool = True) -> JsonSchema:
-    """A draft-07 object schema whose listed properties are all required."""
+def _record(title: str, properties: dict[str, JsonSchema], *, closed: bool = True,
+            optional: tuple[str, ...] = ()) -> JsonSchema:
+    """A draft-07 object schema whose listed properties are required, but for those in `optional`."""
     schema: JsonSchema = {
         "$schema": DRAFT_07,
         "title": title,
         "type": "object",
         "properties": properties,
-        "required": list(properties),
+        "required": [name for name in properties if name not in optional],
     }
     if closed:
         schema["additionalProperties"] = False
@@ -164,7 +165,9 @@ STAGE = _record(
         "stage": STRING,
         "event": {"type": "string", "enum": ["start", "end"]},
         "sim_time_ns": INT_NS,
+        "status": {"type": "string", "enum": ["RUNNING", "SUCCESS", "FAILURE", "INVALID"]},
     },
+    optional=("status",),
 )
 
 SIM_TRUTH: JsonSchema = {
@@ -200,7 +203,11 @@ RUN_SUMMARY = _record(
         "measured": OBJECT,
         "truth": {"type": ["object", "null"]},
         "seed": {"type": ["integer", "null"]},
+        "log": STRING,
+        "supervisor": STRING,
+        "failures": {"type": "array", "items": OBJECT},
     },
+    optional=("log", "supervisor", "failures"),
 )
 
 _FOXGLOVE_TIME: JsonSchema = {

@@ -91,3 +91,21 @@ def test_strict_fallback_aborts_safely(tmp_path: Path) -> None:
     analysis = analyse(read_log(tmp_path / "strict.mcap"))
     assert analysis["outcome"] == "aborted"
     assert analysis["failed_leaf"] == "FitACentre"
+
+
+def test_every_logged_message_validates_against_its_channel_schema(
+        runs: dict[str, tuple[RunResult, Path]]) -> None:
+    import jsonschema
+
+    from logs.schemas import schema_for
+
+    for _, path in runs.values():
+        contents = read_log(path)
+        validators: dict[str, jsonschema.Draft7Validator] = {}
+        for message in contents.messages:
+            if message.topic not in validators:
+                validators[message.topic] = jsonschema.Draft7Validator(schema_for(message.topic)[1])
+            errors = list(validators[message.topic].iter_errors(message.payload))
+            assert not errors, f"{message.topic}: {errors[0].message}"
+        assert {"/tree/structure", "/tree/tick", "/blackboard", "/cell/state", "/controller", "/perception",
+                "/device", "/stage", "/sim/truth", "/run/summary", "/camera/c1/preview"} <= set(contents.topics)
