@@ -201,7 +201,15 @@ class Run:
                                     "message": failure.message, "handled_by": handled})
         self._failures_logged = len(self.ctx.failures)
         if self.tick % TRUTH_EVERY_N_TICKS == 0:
-            self._emit("/sim/truth", {**self.sim.truth(), **self.sim.truth_state()})
+            self._emit_truth()
+
+    def _emit_truth(self) -> dict[str, Any]:
+        """Log the simulator's truth (errors, poses, A relative to B in um for the path plot)."""
+        truth, state = self.sim.truth(), self.sim.truth_state()
+        a = np.array([state["a_center_x_mm"], state["a_center_y_mm"], state["a_center_z_mm"]])
+        b = np.array([state["b_center_x_mm"], state["b_center_y_mm"], state["b_center_z_mm"]])
+        self._emit("/sim/truth", {**truth, **state, "a_rel_b_um": ((a - b) * 1000.0).tolist()})
+        return dict(truth)
 
     def _fault_stop(self, reason: str) -> None:
         """The runner's own safe stop (the tree cannot run it after a fault): stop, UV off, lift A."""
@@ -285,8 +293,7 @@ class Run:
             self.clock.advance(self.config.run.tick_s)
         if outcome != "success":
             self._dump_flight_recorder(failed_leaf or reason)
-        truth = self.sim.truth()
-        self._emit("/sim/truth", {**truth, **self.sim.truth_state()})
+        truth = self._emit_truth()
         measured = py_trees.blackboard.Blackboard.storage.get("/measured", {})
         return RunResult(outcome, reason, failed_leaf, self.tick, self.clock.now_ns() / NS_PER_S,
                          time.perf_counter() - wall_start, str(self.out), self.seed, dict(self.stages),
