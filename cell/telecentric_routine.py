@@ -1,26 +1,160 @@
-"""The telecentric calibration of the front and side views (paper section III.B, eqs 8-19).
+"""The telecentric calibration of the front and side views (paper section III.B, eqs 8-19; section V.A).
 
-Needs a calibration-ball scene moved through known W1 positions. Until the simulated cell renders one,
-the views keep the design angles (0, 0, 0) and the routine says so.
+A calibration ball on W1 is moved through a 3-D grid of W1 positions; at each, C2 and C3 find the ball's
+centre (the centre of its silhouette, a circle, is the projection of the ball's centre in an orthographic
+view). The reported W1 positions and the image centres are the m point pairs of eq (13), solved per camera
+by `perception.calibration.calibrate_telecentric` (eq 11 with the rotation of eq 12). The ball's mount
+offset on W1 is unknown: it is absorbed by the translation (p_x, p_y), which is not used.
+
+Camera axes. Eq (11) reads u, v along the first two rows of R = Rz Ry Rx, but the side views see
+the world edge-on: C2 (optic axis along +y) images u = uc + k R[0].(p - c), v = vc - k R[2].(p - c);
+C3 (along +x) u = uc + k R[1].(p - c), v = vc - k R[2].(p - c). With a fixed axis permutation P (a proper
+rotation by 90 deg), world points p'' = P p and image points (u, -v), the model becomes eq (11) for
+N = P R P^T, a rotation near the identity (rows 0 and 1 of P R are R[0], R[2] for C2 and R[1], R[2] for
+C3), which the solver fits from its usual start; then R = P^T N P and (beta_x, beta_y, beta_z) of
+R = Rz(beta_z) Ry(beta_y) Rx(beta_x) follow. The principal point (uc, vc) goes into (p_x, p_y) as well.
 """
 
 from __future__ import annotations
 
+import itertools
 import logging
+import math
 from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Literal
 
-from devices.clock import SimClock
+import numpy as np
+
+from cell.procedures import grab, move
+from devices.clock import Clock
 from devices.sim import SimCell
+from perception import circles
+from perception.calibration import TelecentricCalibration, angles_from_rotation_deg, calibrate_telecentric
+from perception.errors import PerceptionError
 
 log = logging.getLogger(__name__)
 Beta = tuple[float, float, float]
+View = Literal["c2", "c3"]
+VIEWS: tuple[View, View] = ("c2", "c3")
+
+# World-to-"eq 11" axis permutations: rows 0 and 1 of P R are the world directions of the image axes
+# (u, -v) of the view (see the module docstring). Both are proper rotations (det +1).
+VIEW_AXES: dict[View, np.ndarray] = {
+    "c2": np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]]),
+    "c3": np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0]]),
+}
 
 
-def calibrate_views(sim: SimCell, clock: SimClock,
-                    progress: Callable[[str], object] | None = None) -> tuple[Beta, Beta]:
-    """(beta_c2_deg, beta_c3_deg) measured on the ball scene."""
-    message = "front/side view rotations: no calibration-ball scene, keeping design angles (0, 0, 0)"
-    if progress:
-        progress(message)
-    log.warning(message)
-    return (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
+class BallCalibrationError(RuntimeError):
+    """The ball scene gave too few usable points or a fit too poor to trust; `reason` is a short token."""
+
+    def __init__(self, reason: str, detail: str) -> None:
+        self.reason = reason
+        super().__init__(f"{reason}: {detail}")
+
+
+@dataclass(frozen=True)
+class BallCalibrationSteps:
+    """How the ball scene is sampled.
+
+    w1_centre_mm: the W1 position at which the ball is mounted to sit near the middle of the common field
+    of C2 and C3 (W1's nominal start over A; devices.sim.config.BallSceneConfig documents the same).
+    The grid is `levels` points per axis over +-`half_span_mm` about it (27 for 3: not coplanar).
+    ball_radius_mm and um_per_px: the ball's nominal radius and the side views' pixel size (k = 1000 /
+    um_per_px px/mm). approach_mm: every point is approached from this far below on all three axes, so
+    each axis lands afresh (independent repeatability errors, one approach direction) at every point.
+    max_rms_px: a fit with a larger RMS image residual is refused.
+    """
+
+    w1_centre_mm: tuple[float, float, float] = (3.0, 2.0, 1.53)
+    half_span_mm: float = 0.5
+    levels: int = 3
+    ball_radius_mm: float = 0.15
+    um_per_px: float = 2.5
+    approach_mm: float = 0.05
+    max_rms_px: float = 0.5
+    min_points: int = 12
+
+
+def grid_targets(steps: BallCalibrationSteps) -> list[dict[str, float]]:
+    """The W1 targets, in a serpentine order (each move is one grid step, mostly along one axis)."""
+    offsets = np.linspace(-steps.half_span_mm, steps.half_span_mm, steps.levels)
+    cx, cy, cz = steps.w1_centre_mm
+    out = []
+    for i, j, k in itertools.product(range(steps.levels), repeat=3):
+        jj = j if i % 2 == 0 else steps.levels - 1 - j
+        kk = k if (i * steps.levels + j) % 2 == 0 else steps.levels - 1 - k
+        out.append({"x": cx + float(offsets[i]), "y": cy + float(offsets[jj]), "z": cz + float(offsets[kk])})
+    return out
+
+
+def solve_view(view: View, world_mm: np.ndarray, image_px: np.ndarray,
+               k_px_per_mm: float) -> tuple[Beta, TelecentricCalibration]:
+    """(beta_x, beta_y, beta_z) deg of view `view` against W1 from world points (m, 3) mm and their image
+    points (m, 2) px (u right, v down), and the solver's result (for N = P R P^T, see the module doc)."""
+    P = VIEW_AXES[view]
+    world = np.asarray(world_mm, dtype=float) @ P.T
+    image = np.asarray(image_px, dtype=float) * np.array([1.0, -1.0])
+    fit = calibrate_telecentric(world, image, k_px_per_mm)
+    R = P.T @ fit.R @ P
+    return angles_from_rotation_deg(R), fit
+
+
+def measure_ball_px(image: np.ndarray, radius_px: float) -> tuple[float, float]:
+    """(u, v) px of the ball's silhouette centre."""
+    fit = circles.measure_circle(image, (0.85 * radius_px, 1.15 * radius_px), polarity="dark_inside")
+    return fit.center_px
+
+
+def calibrate_views(sim: SimCell, clock: Clock, progress: Callable[[str], object] | None = None,
+                    steps: BallCalibrationSteps | None = None) -> tuple[Beta, Beta]:
+    """(beta_c2_deg, beta_c3_deg) measured on the ball scene; W1 is back where it was, the scene off."""
+    steps = steps or BallCalibrationSteps()
+
+    def say(text: str) -> None:
+        log.info(text)
+        if progress:
+            progress(text)
+
+    devices = sim.devices
+    targets = grid_targets(steps)
+    radius_px = steps.ball_radius_mm * 1000.0 / steps.um_per_px
+    k_px_per_mm = 1000.0 / steps.um_per_px
+    say(f"front/side view rotations: calibration ball at {len(targets)} W1 positions "
+        f"(+-{steps.half_span_mm:g} mm about {steps.w1_centre_mm})")
+    start = devices.w1.position()
+    world: dict[View, list[tuple[float, float, float]]] = {"c2": [], "c3": []}
+    image: dict[View, list[tuple[float, float]]] = {"c2": [], "c3": []}
+    sim.enable_ball_scene(True)
+    try:
+        for n, target in enumerate(targets, start=1):
+            move(devices.w1, clock, {axis: value - steps.approach_mm for axis, value in target.items()})
+            reached = move(devices.w1, clock, target)
+            p = (reached["x"], reached["y"], reached["z"])
+            for view in VIEWS:
+                camera = devices.c2 if view == "c2" else devices.c3
+                try:
+                    uv = measure_ball_px(grab(camera, clock), radius_px)
+                except PerceptionError as err:
+                    say(f"  {view}: no ball at W1 position {n} ({err.reason}), point skipped")
+                    continue
+                world[view].append(p)
+                image[view].append(uv)
+        move(devices.w1, clock, start)
+    finally:
+        sim.enable_ball_scene(False)
+    betas: dict[View, Beta] = {}
+    for view in VIEWS:
+        m = len(world[view])
+        if m < steps.min_points:
+            raise BallCalibrationError(
+                "too_few_ball_points", f"{view} found the ball at {m} positions, need {steps.min_points}")
+        beta, fit = solve_view(view, np.array(world[view]), np.array(image[view]), k_px_per_mm)
+        if not (fit.rms_px <= steps.max_rms_px and all(math.isfinite(b) for b in beta)):
+            raise BallCalibrationError(
+                "poor_fit", f"{view}: RMS image residual {fit.rms_px:.3f} px > {steps.max_rms_px} px")
+        betas[view] = beta
+        say(f"  {view}: beta = ({beta[0]:.3f}, {beta[1]:.3f}, {beta[2]:.3f}) deg from {m} points, "
+            f"RMS residual {fit.rms_px:.3f} px, {fit.iterations} LM steps")
+    return betas["c2"], betas["c3"]

@@ -82,6 +82,7 @@ class SimCell:
                             lambda: self._render_side("c2"))
         self.c3 = SimCamera("c3", config.c3.shape, config.c3.um_per_px, config.c3.frame_time_s, clock,
                             lambda: self._render_side("c3"))
+        self._ball_scene = False
         self._estop_ns: int | None = None
         for fault in self.faults:
             self._apply(fault)
@@ -101,9 +102,28 @@ class SimCell:
         stages = {"w1": self.w1, "w4": self.w4, "w5": self.w5}
         return state_truth(self.world, self.glue, stages, self.uv, self.vacuum, self.clock.now_ns())
 
+    def ball_centre_mm(self) -> np.ndarray:
+        """Truth: the calibration ball's centre now (world mm), W1's true position plus the mount offset."""
+        w1 = self.w1.true_position(self.clock.now_ns())
+        return np.array([w1["x"], w1["y"], w1["z"]]) + np.asarray(self.config.ball.mount_offset_mm, dtype=float)
+
     def estop_requested(self, now_ns: int) -> bool:
         """True once an `estop` fault's time has come (the runner polls this every tick)."""
         return self._estop_ns is not None and now_ns >= self._estop_ns
+
+    # --- scenes ---
+    def enable_ball_scene(self, on: bool = True) -> None:
+        """Switch the telecentric-calibration scene on or off.
+
+        While on, C2 and C3 see only the calibration ball on W1 (config `ball`; B is taken off their views,
+        its physics is unchanged); C1 and the LTMI are unaffected.
+        """
+        self._ball_scene = bool(on)
+
+    @property
+    def ball_scene(self) -> bool:
+        """True while C2 and C3 see the calibration ball instead of B."""
+        return self._ball_scene
 
     def camera(self, name: str) -> SimCamera:
         """A camera by name ("c1", "c2", "c3")."""
@@ -124,8 +144,13 @@ class SimCell:
 
     def _render_side(self, name: str) -> np.ndarray:
         self.world.sync()
-        cond = self._disturbance[name].draw(self.clock.now_ns())
+        now = self.clock.now_ns()
+        cond = self._disturbance[name].draw(now)
         view = self._front if name == "c2" else self._side
+        if self._ball_scene:
+            ball = self.config.ball
+            return view.render_ball(self.ball_centre_mm(), ball.radius_mm, ball.level, cond,
+                                    self._camera_rng[name])
         return view.render(self.world.b_pose(), cond, self._camera_rng[name])
 
     def _apply(self, fault: FaultSpec) -> None:

@@ -308,6 +308,26 @@ class GlueConfig(BaseModel):
         return self
 
 
+class BallSceneConfig(BaseModel):
+    """The calibration ball of the telecentric calibration (paper section V.A): a metal ball on a slim tube
+    mounted on W1, seen by C2 and C3 as a back-lit dark disc. Shown only while the scene is switched on
+    (`SimCell.enable_ball_scene`); B is taken off the views meanwhile.
+
+    The ball's centre is W1's true position plus `mount_offset_mm`. The default offset puts it at B's
+    nominal top-surface centre (0, 0, 0.06), the middle of the common field of C2 and C3, when W1 is at
+    its nominal start over A, (3.0, 2.0, 1.53). The controller knows that only roughly: the offset is
+    absorbed by the calibration's translation (p_x, p_y).
+    """
+
+    model_config = _STRICT
+
+    radius_mm: float = Field(default=0.15, gt=0.0, le=1.0)
+    mount_offset_mm: tuple[float, float, float] = (-3.0, -2.0, -1.47)
+    """Ball centre minus W1's position, world mm."""
+    level: Level = 40.0
+    """Grey level of the silhouette (before light and illumination), on the side cameras' background."""
+
+
 class SimConfig(BaseModel):
     """The whole simulated cell. Defaults are SPEC.md section 3 (benchmarks and acceptance use them)."""
 
@@ -326,6 +346,7 @@ class SimConfig(BaseModel):
     disturbances: DisturbanceConfig = Field(default_factory=DisturbanceConfig)
     ltmi: LtmiConfig = Field(default_factory=LtmiConfig)
     glue: GlueConfig = Field(default_factory=GlueConfig)
+    ball: BallSceneConfig = Field(default_factory=BallSceneConfig)
 
     @model_validator(mode="after")
     def _check_starts_within_limits(self) -> SimConfig:

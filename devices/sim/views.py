@@ -2,7 +2,8 @@
 
 C1 (top, on W1): x = W1.x + (u - uc) * delta, y = W1.y + (v - vc) * delta, focal plane at z = W1.z; every
 surface is blurred by its own defocus. C2 (front) and C3 (side) are fixed, rotated by their true
-(paper-calibrated) angles against W1, and see B's back-lit silhouette.
+(paper-calibrated) angles against W1, and see B's back-lit silhouette, or, in the ball scene of the
+telecentric calibration, the calibration ball's.
 """
 
 from __future__ import annotations
@@ -129,17 +130,24 @@ class SideView:
         self.rotation = camera_rotation(cfg.beta_deg)
         self._illumination = illumination_field(cfg.shape, cfg.illumination_gradient)
 
-    def edge_px_and_angle(self, b: Pose) -> tuple[float, float, float]:
-        """(u, v) of B's top centre and the edge angle (rad, from +u toward +v) in this view, no offsets."""
+    def project_px(self, point_mm: np.ndarray) -> tuple[float, float]:
+        """(u, v) px of a world point (mm), no offsets: q = R @ (p - view centre), u = uc + q_lateral / px,
+        v = vc - q_z / px, with q_lateral = q_x (C2) or q_y (C3)."""
         cfg = self._cfg
         rows, cols = cfg.shape
         mm_per_px = cfg.um_per_px / 1000.0
-        top = b.origin_mm + self._parts.b_counterbore_depth_mm * b.normal
-        q = self.rotation @ (top - self._view_centre)
-        n = self.rotation @ b.normal
-        lateral, n_lateral = (q[0], n[0]) if self._kind == "c2" else (q[1], n[1])
+        q = self.rotation @ (np.asarray(point_mm, dtype=float) - self._view_centre)
+        lateral = q[0] if self._kind == "c2" else q[1]
         u = (cols - 1) / 2.0 + lateral / mm_per_px
         v = (rows - 1) / 2.0 - q[2] / mm_per_px
+        return float(u), float(v)
+
+    def edge_px_and_angle(self, b: Pose) -> tuple[float, float, float]:
+        """(u, v) of B's top centre and the edge angle (rad, from +u toward +v) in this view, no offsets."""
+        top = b.origin_mm + self._parts.b_counterbore_depth_mm * b.normal
+        u, v = self.project_px(top)
+        n = self.rotation @ b.normal
+        n_lateral = n[0] if self._kind == "c2" else n[1]
         return u, v, math.atan(n_lateral / n[2])
 
     def render(self, b: Pose, cond: FrameConditions, rng: np.random.Generator) -> np.ndarray:
@@ -149,4 +157,16 @@ class SideView:
         img = np.full(cfg.shape, cfg.background_level * cond.light, dtype=np.float32)
         paint_half_plane(img, u + cond.offset_px[0], v + cond.offset_px[1], angle, cfg.blur_sigma_px,
                          cfg.body_level * cond.light)
+        return finish(img, self._illumination, self._noise.sample(rng, cfg.noise_sigma_levels))
+
+    def render_ball(self, centre_mm: np.ndarray, radius_mm: float, level: float, cond: FrameConditions,
+                    rng: np.random.Generator) -> np.ndarray:
+        """One frame of the calibration ball alone (B taken off): the orthographic silhouette of a sphere
+        is a disc of its radius about the projection of its centre, dark on the back-light."""
+        cfg = self._cfg
+        u, v = self.project_px(centre_mm)
+        radius_px = radius_mm * 1000.0 / cfg.um_per_px
+        img = np.full(cfg.shape, cfg.background_level * cond.light, dtype=np.float32)
+        paint_ring(img, u + cond.offset_px[0], v + cond.offset_px[1], radius_px, None, cfg.blur_sigma_px,
+                   level * cond.light)
         return finish(img, self._illumination, self._noise.sample(rng, cfg.noise_sigma_levels))

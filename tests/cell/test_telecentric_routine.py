@@ -1,0 +1,113 @@
+"""The telecentric calibration of C2 and C3 on the ball scene (paper eqs 8-19, section V.A)."""
+
+import json
+from importlib import resources
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from cell.telecentric_routine import (
+    VIEW_AXES,
+    BallCalibrationError,
+    BallCalibrationSteps,
+    calibrate_views,
+    grid_targets,
+    solve_view,
+)
+from devices.clock import SimClock
+from devices.sim import SimCell, SimConfig
+from devices.sim.config import SideCameraConfig
+from devices.sim.render import NoiseBank
+from devices.sim.views import SideView, camera_rotation
+
+CFG = SimConfig()
+TOL_DEG = 0.03
+
+
+def side_view(kind: str, beta_deg: tuple[float, float, float]) -> SideView:
+    cfg = SideCameraConfig(beta_deg=beta_deg)
+    return SideView(cfg, kind, np.array([0.0, 0.0, 0.06]), CFG.parts,  # type: ignore[arg-type]
+                    NoiseBank(np.random.default_rng(0), (16, 16)))
+
+
+def test_view_axes_are_proper_rotations() -> None:
+    for P in VIEW_AXES.values():
+        assert np.allclose(P @ P.T, np.eye(3))
+        assert np.linalg.det(P) == pytest.approx(1.0)
+
+
+@pytest.mark.parametrize("kind", ["c2", "c3"])
+@pytest.mark.parametrize("beta", [(0.92, 0.048, -1.13), (0.16, 1.15, 0.95), (-2.0, 1.5, 3.0), (0.0, 0.0, 0.0)])
+def test_solve_view_inverts_the_simulators_projection(kind: str, beta: tuple[float, float, float]) -> None:
+    view = side_view(kind, beta)
+    world = np.random.default_rng(1).uniform(-0.5, 0.5, (15, 3)) + np.array([0.3, -0.2, 0.1])
+    image = np.array([view.project_px(p) for p in world])
+    got, fit = solve_view(kind, world, image, 400.0)  # type: ignore[arg-type]
+    assert got == pytest.approx(beta, abs=1e-9)
+    assert fit.rms_px < 1e-9
+    # The solver works on N = P R P^T: near the identity for the small true angles.
+    assert np.abs(fit.beta_deg).max() < np.abs(beta).max() + 0.1
+    # The sign convention is the simulator's: R = Rz(bz) Ry(by) Rx(bx), as scipy's intrinsic "ZYX".
+    bz, by, bx = Rotation.from_matrix(camera_rotation(beta)).as_euler("ZYX", degrees=True)
+    assert got == pytest.approx((bx, by, bz), abs=1e-9)
+
+
+def test_grid_is_three_dimensional_and_visits_every_point_once() -> None:
+    steps = BallCalibrationSteps()
+    targets = grid_targets(steps)
+    points = np.array([[t["x"], t["y"], t["z"]] for t in targets])
+    assert len(points) == 27
+    assert len({tuple(p) for p in points}) == 27
+    assert np.linalg.matrix_rank(points - points.mean(axis=0)) == 3  # not coplanar
+    assert np.abs(points - np.array(steps.w1_centre_mm)).max() == pytest.approx(0.5)
+
+
+@pytest.fixture(scope="module")
+def default_run() -> tuple[tuple, tuple, list[str], SimCell, dict[str, float]]:
+    clock = SimClock()
+    sim = SimCell(CFG, 0, clock)
+    start = sim.w1.position()
+    lines: list[str] = []
+    b2, b3 = calibrate_views(sim, clock, progress=lines.append)
+    return b2, b3, lines, sim, start
+
+
+def test_recovers_the_true_rotations_on_the_default_sim(default_run) -> None:
+    b2, b3, lines, _, _ = default_run
+    assert b2 == pytest.approx(CFG.c2.beta_deg, abs=TOL_DEG)
+    assert b3 == pytest.approx(CFG.c3.beta_deg, abs=TOL_DEG)
+    assert any("27 W1 positions" in line for line in lines)
+    assert any(line.strip().startswith("c2: beta") for line in lines)
+    assert any(line.strip().startswith("c3: beta") for line in lines)
+
+
+def test_leaves_the_scene_off_and_w1_where_it_was(default_run) -> None:
+    _, _, _, sim, start = default_run
+    assert not sim.ball_scene
+    assert sim.w1.position() == pytest.approx(start, abs=1e-4)  # to the command resolution
+
+
+def test_shipped_calibration_holds_what_the_routine_measures(default_run) -> None:
+    b2, b3, *_ = default_run
+    shipped = json.loads(resources.files("cell").joinpath("data", "calibration_default.json").read_text())
+    assert shipped["beta_c2_deg"] == pytest.approx(b2, abs=1e-6)
+    assert shipped["beta_c3_deg"] == pytest.approx(b3, abs=1e-6)
+
+
+def test_unknown_mount_offset_is_absorbed() -> None:
+    config = SimConfig.model_validate({"ball": {"mount_offset_mm": (-2.88, -2.09, -1.35)}})
+    clock = SimClock()
+    b2, b3 = calibrate_views(SimCell(config, 1, clock), clock)
+    assert b2 == pytest.approx(CFG.c2.beta_deg, abs=TOL_DEG)
+    assert b3 == pytest.approx(CFG.c3.beta_deg, abs=TOL_DEG)
+
+
+def test_no_ball_in_view_fails_and_switches_the_scene_off() -> None:
+    config = SimConfig.model_validate({"ball": {"mount_offset_mm": (-3.0, -2.0, 1.53)}})  # 3 mm too high
+    clock = SimClock()
+    sim = SimCell(config, 2, clock)
+    with pytest.raises(BallCalibrationError) as caught:
+        calibrate_views(sim, clock, steps=BallCalibrationSteps(levels=2))
+    assert caught.value.reason == "too_few_ball_points"
+    assert not sim.ball_scene
