@@ -45,5 +45,15 @@ def roi_around(center_px: tuple[float, float], half_px: float, shape: tuple[int,
             min(cols, int(u + half_px) + 1), min(rows, int(v + half_px) + 1))
 
 
+def coaxial_offset_um(normal: tuple[float, float, float], height_um: float) -> np.ndarray:
+    """Top-view (x, y) offset, um, of a point `height_um` up the tilted axis `normal` from its foot.
+
+    A's inner circle is seen on its upper surface, B's hole on its floor: when A sits coaxially on a
+    tilted B, the top view sees A's centre displaced by (gap + thickness) along the normal's tilt.
+    """
+    n = np.asarray(normal, dtype=float)
+    return height_um * n[:2] / n[2]
+
+
 def as_array(value: object) -> np.ndarray:
     return np.asarray(value, dtype=float)

@@ -23,11 +23,11 @@ class ServoParams(BaseModel):
 
 
 def _attitude() -> ServoParams:
-    return ServoParams(kp=0.08, ki=0.35, period_s=0.8, tolerance=0.02, max_step=0.5)
+    return ServoParams(kp=0.08, ki=0.35, period_s=0.8, tolerance=0.01, max_step=0.5)
 
 
 def _centre() -> ServoParams:
-    return ServoParams(kp=0.05, ki=0.38, period_s=0.9, tolerance=0.6, max_step=40.0)
+    return ServoParams(kp=0.05, ki=0.38, period_s=0.9, tolerance=0.4, max_step=40.0)
 
 
 def _depth() -> ServoParams:

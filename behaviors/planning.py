@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 from py_trees.common import Status
 
+from behaviors.geometry import coaxial_offset_um
 from behaviors.leaf import CellLeaf
 from behaviors.servo import Servo
 
@@ -14,6 +15,15 @@ def plane_z_mm(point: tuple[float, float, float], normal: tuple[float, float, fl
     """z (mm) at `xy_mm` of the plane through `point` with unit `normal` (n_z > 0)."""
     n = np.asarray(normal, dtype=float)
     return float(point[2] - (n[0] * (xy_mm[0] - point[0]) + n[1] * (xy_mm[1] - point[1])) / n[2])
+
+
+def centre_error_um(leaf: CellLeaf) -> np.ndarray:
+    """Top-view error (x, y um) of A's inner circle against its coaxial place over B's hole."""
+    process = leaf.ctx.process
+    seen_um = (np.asarray(leaf.get("a/center_px")) - np.asarray(leaf.get("b/center_px"))) * \
+        leaf.ctx.calibration.c1_um_per_px
+    height_um = process.glue_gap_um + process.a_thickness_mm * 1000.0
+    return seen_um - coaxial_offset_um(leaf.get("a/normal"), height_um)
 
 
 class ComputeAPlane(CellLeaf):
@@ -90,12 +100,11 @@ class RecordMeasured(CellLeaf):
     """The controller's own final figures: centre (um), depth (um), attitude (deg) errors."""
 
     def __init__(self, name: str) -> None:
-        super().__init__(name, reads=("a/center_px", "b/center_px", "depth/error_um", "attitude/error_deg"),
-                         writes=("measured",))
+        super().__init__(name, reads=("a/center_px", "b/center_px", "a/normal", "depth/error_um",
+                                      "attitude/error_deg"), writes=("measured",))
 
     def update(self) -> Status:
-        um_per_px = self.ctx.calibration.c1_um_per_px
-        centre = (np.asarray(self.get("a/center_px")) - np.asarray(self.get("b/center_px"))) * um_per_px
+        centre = centre_error_um(self)
         attitude = self.get("attitude/error_deg")
         measured = {"center_um": float(np.hypot(*centre)), "depth_um": float(self.get("depth/error_um")),
                     "attitude_deg": float(np.hypot(*attitude))}

@@ -137,10 +137,13 @@ class ServoStep(CellLeaf):
         servo.periods += 1
         servo.last_error = [float(e) for e in error]
         in_tolerance = float(np.max(np.abs(error))) <= servo.params.tolerance
-        settled = servo.settle.update(float(np.max(np.abs(error))))
+        servo.settle.update(float(np.max(np.abs(error))))
+        step = np.atleast_1d(servo.controller.step(error))
         output: np.ndarray = np.zeros_like(error)
-        if not settled:
-            output = np.atleast_1d(self.apply(np.atleast_1d(servo.controller.step(error))))
+        # Inside tolerance the joints hold still: a step that small is below the stage's repeatability,
+        # and every move would add its landing error to the error being settled.
+        if not in_tolerance:
+            output = np.atleast_1d(self.apply(step))
         payload: dict[str, Any] = {
             "controller": servo.name, "period": servo.periods, "error": servo.last_error,
             "output": [float(o) for o in output], "unit": servo.unit, "in_tolerance": in_tolerance,

@@ -86,8 +86,14 @@ def attitude_servo(control: ControlParams, process: ProcessParams, cal: CellCali
 
 
 def measure_b(prep: Preparation, process: ProcessParams) -> Behaviour:
-    """Stage II, first step: top view over B, focus, B's centre; LTMI on B's counterbore floor (P2')."""
+    """Stage II, first step: top view over B, focus, B's centre; LTMI on B's counterbore floor (P2').
+
+    B's centre is measured twice: once to guide the LTMI, and again after W1 has come back, because
+    every W1 move lands with its repeatability error and the fine-centre servo compares A, later, with
+    B's centre in this very view. W1 then stays put in x-y until the fine centring is done.
+    """
     r_hole = process.b_hole_radius_mm
+    radius = (0.85 * r_hole, 1.15 * r_hole)
     view_b = {"x": prep.b_center_xy_mm[0], "y": prep.b_center_xy_mm[1], "z": prep.b_floor_z_mm}
     children: list[Behaviour] = [
         MoveStage("ViewB", "w1", lambda leaf: dict(view_b)),
@@ -95,10 +101,13 @@ def measure_b(prep: Preparation, process: ProcessParams) -> Behaviour:
                   half_range_mm=process.b_focus_half_range_mm, step_mm=process.focus_step_mm / 2),
         RecordPosition("RememberViewB", "w1", "w1/view_b"),
         GrabFrame("GrabB", "c1", "top/frame"),
-        MeasureCircle("FindBCentre", "top/frame", (0.85 * r_hole, 1.15 * r_hole), "b/center_px", "b/center_mm"),
+        MeasureCircle("FindBCentre", "top/frame", radius, "b/center_px", "b/center_mm"),
         _ltmi("MeasureBFloor", _guide_point("b/center_mm", 2, process.guide_distance_mm), "b/floor_point",
               ("b/center_mm",), process.ltmi_retries),
         ComputeBFloor("BFloor"),
+        MoveStage("BackOverB", "w1", from_blackboard("w1/view_b"), reads=("w1/view_b",)),
+        GrabFrame("RegrabB", "c1", "top/frame"),
+        MeasureCircle("FindBCentreAgain", "top/frame", radius, "b/center_px", "b/center_mm"),
     ]
     return StageTimer("b_measure", Sequence("MeasureB", memory=True, children=children))
 
@@ -133,9 +142,8 @@ def _approach_focus_z(process: ProcessParams) -> CenterFn:
 
 
 def refocus(process: ProcessParams) -> Behaviour:
-    """Stage II: top view back over B and refocused on A (now just above B)."""
+    """Stage II: the top view (still over B) refocused on A, now just above B; z only."""
     return StageTimer("refocus", Sequence("Refocus", memory=True, children=[
-        MoveStage("ViewAB", "w1", from_blackboard("w1/view_b"), reads=("w1/view_b",)),
         Autofocus("FocusAB", _approach_focus_z(process), "ab/focus_z_mm", half_range_mm=0.08,
                   step_mm=process.focus_step_mm / 2, reads=("b/floor_center_z_mm",)),
     ]))

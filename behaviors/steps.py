@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from behaviors.controllers import clamp_norm
+from behaviors.planning import centre_error_um
 from behaviors.servo import Servo, ServoStep
 
 
@@ -34,14 +35,17 @@ class AttitudeStep(ServoStep):
 
 
 class CentreStep(ServoStep):
-    """Controller II (eq 21): top-view centre error of A against B (um) in, W4 x, y out."""
+    """Controller II (eq 21): top-view centre error of A against B (um) in, W4 x, y out.
+
+    The error is taken against where A's upper inner circle must appear when A sits coaxially in B at
+    the glue gap (B is tilted like A after Stage I), not against B's hole centre itself.
+    """
 
     def __init__(self, name: str, servo: Servo) -> None:
-        super().__init__(name, servo, reads=("a/center_px", "b/center_px"), writes=("centre/error_um",))
+        super().__init__(name, servo, reads=("a/center_px", "b/center_px", "a/normal"), writes=("centre/error_um",))
 
     def error(self) -> np.ndarray:
-        um_per_px = self.ctx.calibration.c1_um_per_px
-        error = (np.asarray(self.get("a/center_px")) - np.asarray(self.get("b/center_px"))) * um_per_px
+        error = centre_error_um(self)
         self.set("centre/error_um", (float(error[0]), float(error[1])))
         return error
 
