@@ -16,13 +16,18 @@ class MeasureLtmiPoint(CellLeaf):
     """Measure the surface point under world x, y = `point(leaf, attempt)` (mm); write (x, y, z) mm.
 
     `attempt` counts the tries since the last success, so a Retry probes a nearby point (a stain or a
-    dropout at the first place does not stop the measurement). FAILURE `ltmi_no_reading`.
+    dropout at the first place does not stop the measurement). The height is the mean of `samples`
+    readings (noise falls with their square root; each costs one reading time). FAILURE `ltmi_no_reading`.
     """
 
-    def __init__(self, name: str, point: PointFn, out_key: str, *, reads: tuple[str, ...] = ()) -> None:
+    def __init__(self, name: str, point: PointFn, out_key: str, *, reads: tuple[str, ...] = (),
+                 samples: int = 1) -> None:
         super().__init__(name, reads=reads, writes=(out_key,))
+        if samples < 1:
+            raise ValueError(f"{name}: expected at least one LTMI sample, got {samples}")
         self.point = point
         self.out_key = out_key
+        self.samples = samples
         self.attempt = 0
 
     def initialise(self) -> None:
@@ -32,6 +37,7 @@ class MeasureLtmiPoint(CellLeaf):
         self.command("w1", "move_to", x=x, y=y)
         self.ctx.devices.w1.move_to({"x": x, "y": y})
         self._triggered = False
+        self._heights: list[float] = []
 
     def update(self) -> Status:
         ltmi = self.ctx.devices.ltmi
@@ -52,8 +58,12 @@ class MeasureLtmiPoint(CellLeaf):
         if reading.height_mm is None:
             self.attempt += 1
             return self.fail("ltmi_no_reading", f"no reading at {self._target} ({reading.reason})")
+        self._heights.append(reading.height_mm)
+        if len(self._heights) < self.samples:
+            ltmi.trigger()
+            return Status.RUNNING
         self.attempt = 0
-        point = (w1["x"] + dx, w1["y"] + dy, w1["z"] + reading.height_mm)
+        point = (w1["x"] + dx, w1["y"] + dy, w1["z"] + sum(self._heights) / len(self._heights))
         self.set(self.out_key, point)
         self.feedback_message = f"z = {point[2]:.4f} mm"
         return Status.SUCCESS

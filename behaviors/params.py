@@ -57,6 +57,11 @@ class ProcessParams(BaseModel):
     b_counterbore_depth_mm: float = Field(default=0.060, gt=0.0)
     glue_gap_um: float = Field(default=10.0, gt=0.0)
     guide_distance_mm: float = Field(default=1.0, gt=0.0, description="d of eqs (1)-(2)")
+    depth_guide_distance_mm: float = Field(
+        default=0.65, gt=0.0,
+        description="distance from the centre of the depth points (P2' on B's floor and on A): the nearer "
+                    "the centre, the less a residual tilt between A and B moves the gap there",
+    )
     approach_clearance_um: float = Field(
         default=20.0, gt=0.0, description="A's lower surface above B's top surface after coarse z"
     )
@@ -67,6 +72,10 @@ class ProcessParams(BaseModel):
     b_focus_half_range_mm: float = Field(default=0.08, gt=0.0)
     focus_step_mm: float = Field(default=0.04, gt=0.0, description="coarse sweep step; the fine one is 1/4")
     ltmi_retries: int = Field(default=3, ge=1, le=20)
+    ltmi_samples_attitude: int = Field(default=1, ge=1, le=50, description="readings averaged at P1..P3")
+    ltmi_samples_depth: int = Field(
+        default=3, ge=1, le=50, description="readings averaged on B's floor, at P2' and per depth period"
+    )
     servo_retries: int = Field(default=2, ge=1, le=10)
     reacquire_budget: int = Field(default=2, ge=0, le=20, description="re-acquisitions before fallback")
     fallback_min_inlier_share: float = Field(default=0.6, gt=0.0, le=1.0)
@@ -75,11 +84,11 @@ class ProcessParams(BaseModel):
 
     @model_validator(mode="after")
     def _check_geometry(self) -> ProcessParams:
-        if not self.a_inner_radius_mm < self.guide_distance_mm < self.a_outer_radius_mm:
-            raise ValueError(
-                f"guide_distance_mm must lie between A's radii "
-                f"({self.a_inner_radius_mm}, {self.a_outer_radius_mm}), got {self.guide_distance_mm}"
-            )
+        for name in ("guide_distance_mm", "depth_guide_distance_mm"):
+            d_mm = getattr(self, name)
+            if not self.a_inner_radius_mm < d_mm < self.a_outer_radius_mm:
+                raise ValueError(f"{name} must lie between A's radii "
+                                 f"({self.a_inner_radius_mm}, {self.a_outer_radius_mm}), got {d_mm}")
         if self.a_outer_radius_mm >= self.b_counterbore_radius_mm:
             raise ValueError("A's outer radius must be smaller than B's counterbore radius")
         return self

@@ -52,20 +52,27 @@ class ComputeBFloor(CellLeaf):
 
 
 class ComputeDepthTarget(CellLeaf):
-    """Target height (mm) of A's upper surface at the LTMI point: B's floor there + d_A + glue gap."""
+    """Target height (mm) of A's upper surface at the LTMI point: B's floor there + d_A + glue gap.
+
+    W1's z has moved (refocus) since B's floor was measured, and each move lands with its repeatability
+    error, which the LTMI's zero follows. B's top surface, measured then and now at the same place,
+    carries that shift over to the floor height.
+    """
 
     def __init__(self, name: str) -> None:
-        super().__init__(name, reads=("depth/a_point", "b/floor_point", "a/normal"),
-                         writes=("depth/target_z_mm", "depth/point_xy"))
+        super().__init__(name, reads=("depth/a_point", "b/floor_point", "a/normal", "b/top_ref_point",
+                                      "depth/top_ref_point"), writes=("depth/target_z_mm", "depth/point_xy"))
 
     def update(self) -> Status:
         a_point = self.get("depth/a_point")
         floor_z = plane_z_mm(self.get("b/floor_point"), self.get("a/normal"), (a_point[0], a_point[1]))
+        shift_mm = self.get("depth/top_ref_point")[2] - self.get("b/top_ref_point")[2]
         process = self.ctx.process
-        target = floor_z + process.a_thickness_mm + process.glue_gap_um / 1000.0
+        target = floor_z + shift_mm + process.a_thickness_mm + process.glue_gap_um / 1000.0
         self.set("depth/target_z_mm", target)
         self.set("depth/point_xy", (a_point[0], a_point[1]))
-        self.feedback_message = f"target {target:.4f} mm, now {(a_point[2] - target) * 1000:+.1f} um"
+        self.feedback_message = (f"target {target:.4f} mm, now {(a_point[2] - target) * 1000:+.1f} um "
+                                 f"(reference shift {shift_mm * 1000:+.2f} um)")
         return Status.SUCCESS
 
 

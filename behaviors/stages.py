@@ -47,8 +47,19 @@ def _guide_point(center_key: str, index: int, d_mm: float) -> PointFn:
     return point
 
 
-def _ltmi(name: str, point: PointFn, out_key: str, reads: tuple[str, ...], retries: int) -> Behaviour:
-    return Retry(f"Retry[{name}]", MeasureLtmiPoint(name, point, out_key, reads=reads), retries)
+def _ltmi(name: str, point: PointFn, out_key: str, reads: tuple[str, ...], retries: int,
+          samples: int = 1) -> Behaviour:
+    return Retry(f"Retry[{name}]", MeasureLtmiPoint(name, point, out_key, reads=reads, samples=samples), retries)
+
+
+TOP_REFERENCE_MM = 2.2  # from B's centre: on B's top surface, outside the counterbore and A's shadow
+
+
+def _top_reference_point(leaf: CellLeaf, attempt: int) -> tuple[float, float]:
+    """A point on B's top surface that A never covers: the LTMI's height reference across W1 z moves."""
+    c = leaf.get("b/center_mm")
+    angle = np.deg2rad(90.0 + PROBE_ROTATION_DEG * attempt)
+    return float(c[0] + TOP_REFERENCE_MM * np.cos(angle)), float(c[1] + TOP_REFERENCE_MM * np.sin(angle))
 
 
 def _w1_z(leaf: CellLeaf) -> float:
@@ -66,7 +77,7 @@ def measure_a_attitude(prep: Preparation, process: ProcessParams) -> Behaviour:
     ]
     for i in (1, 2, 3):
         children.append(_ltmi(f"MeasureP{i}", _guide_point("a/center_mm", i, process.guide_distance_mm),
-                              f"a/p{i}", ("a/center_mm",), process.ltmi_retries))
+                              f"a/p{i}", ("a/center_mm",), process.ltmi_retries, process.ltmi_samples_attitude))
     children += [ComputeAttitudeTarget("AttitudeTarget"), ComputeAPlane("APlane")]
     return StageTimer("attitude_measure", Sequence("MeasureA", memory=True, children=children))
 
@@ -102,9 +113,11 @@ def measure_b(prep: Preparation, process: ProcessParams) -> Behaviour:
         RecordPosition("RememberViewB", "w1", "w1/view_b"),
         GrabFrame("GrabB", "c1", "top/frame"),
         MeasureCircle("FindBCentre", "top/frame", radius, "b/center_px", "b/center_mm"),
-        _ltmi("MeasureBFloor", _guide_point("b/center_mm", 2, process.guide_distance_mm), "b/floor_point",
-              ("b/center_mm",), process.ltmi_retries),
+        _ltmi("MeasureBFloor", _guide_point("b/center_mm", 2, process.depth_guide_distance_mm), "b/floor_point",
+              ("b/center_mm",), process.ltmi_retries, process.ltmi_samples_depth),
         ComputeBFloor("BFloor"),
+        _ltmi("MeasureBTopRef", _top_reference_point, "b/top_ref_point", ("b/center_mm",), process.ltmi_retries,
+              process.ltmi_samples_depth),
         MoveStage("BackOverB", "w1", from_blackboard("w1/view_b"), reads=("w1/view_b",)),
         GrabFrame("RegrabB", "c1", "top/frame"),
         MeasureCircle("FindBCentreAgain", "top/frame", radius, "b/center_px", "b/center_mm"),
@@ -184,7 +197,10 @@ def measure_p2_prime(process: ProcessParams) -> Behaviour:
                 float(c[1] + dx * np.sin(angle) + dy * np.cos(angle)))
 
     return StageTimer("p2_measure", Sequence("MeasureP2Prime", memory=True, children=[
-        _ltmi("MeasureP2Prime", point, "depth/a_point", ("b/floor_point", "b/center_mm"), process.ltmi_retries),
+        _ltmi("MeasureBTopRefAgain", _top_reference_point, "depth/top_ref_point", ("b/center_mm",),
+              process.ltmi_retries, process.ltmi_samples_depth),
+        _ltmi("MeasureP2Prime", point, "depth/a_point", ("b/floor_point", "b/center_mm"), process.ltmi_retries,
+              process.ltmi_samples_depth),
         ComputeDepthTarget("DepthTarget"),
     ]))
 
@@ -199,7 +215,8 @@ def fine_depth(control: ControlParams, process: ProcessParams) -> Behaviour:
 
     period = Sequence("DepthPeriod", memory=True, children=[
         WaitPeriod("DepthTick", servo),
-        _ltmi("ReadDepth", same_point, "depth/a_point", ("depth/point_xy",), process.ltmi_retries),
+        _ltmi("ReadDepth", same_point, "depth/a_point", ("depth/point_xy",), process.ltmi_retries,
+              process.ltmi_samples_depth),
         DepthStep("DepthStep", servo)])
     loop = ServoLoop("DepthServo", period, servo)
     return StageTimer("fine_depth", Retry("Retry[DepthServo]", loop, process.servo_retries))
