@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -17,7 +17,14 @@ from devices.protocols import CellDevices
 from perception.calibration import CellCalibration
 
 Emit = Callable[[str, dict[str, Any]], None]
-EmitFrame = Callable[[str, np.ndarray, bool, str], None]
+Roi = tuple[int, int, int, int]
+
+
+class EmitFrame(Protocol):
+    """Log a camera frame: a preview, or (`full`) lossless, cropped to `roi` = (u0, v0, u1, v1) if given."""
+
+    def __call__(self, camera: str, image: np.ndarray, *, full: bool = False, reason: str = "",
+                 roi: Roi | None = None) -> None: ...
 
 
 @dataclass(frozen=True)
@@ -48,7 +55,8 @@ def _discard(topic: str, payload: dict[str, Any]) -> None:
     """Default sink: drop events (unit tests that do not look at the log)."""
 
 
-def _discard_frame(camera: str, image: np.ndarray, full: bool, reason: str) -> None:
+def _discard_frame(camera: str, image: np.ndarray, *, full: bool = False, reason: str = "",
+                   roi: Roi | None = None) -> None:
     """Default frame sink: drop frames."""
 
 

@@ -60,7 +60,7 @@ class Autofocus(CellLeaf):
         if not c1.frame_ready():
             return Status.RUNNING
         frame = c1.read_frame()
-        self.ctx.emit_frame("c1", frame.image, False, "")
+        self.ctx.emit_frame("c1", frame.image)
         self._z.append(w1.position()["z"])
         # Every second pixel: the focus curve keeps its peak and the measure costs a tenth.
         self._scores.append(focus.measure(np.ascontiguousarray(frame.image[::2, ::2]), self.method))

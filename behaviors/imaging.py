@@ -41,5 +41,5 @@ class GrabFrame(CellLeaf):
             self.camera.trigger()
             return Status.RUNNING
         self.set(self.key, frame)
-        self.ctx.emit_frame(self.camera_name, frame.image, False, "")
+        self.ctx.emit_frame(self.camera_name, frame.image)
         return Status.SUCCESS

@@ -7,7 +7,8 @@ from typing import Any
 import py_trees
 from py_trees.common import Access, Status
 
-from behaviors.context import CellContext, FailureRecord
+from behaviors.context import CellContext, FailureRecord, Roi
+from devices.protocols import Frame
 
 
 class CellLeaf(py_trees.behaviour.Behaviour):
@@ -72,6 +73,11 @@ class CellLeaf(py_trees.behaviour.Behaviour):
         """Log a perception result with its quality figures."""
         self.ctx.emit("/perception", {"leaf": self.name, "kind": kind, "ok": ok, "reason": reason,
                                       "result": result, "quality": quality})
+
+    def keep_frame(self, frame: Frame, reason: str, roi: Roi | None = None) -> None:
+        """Keep the frame a decision used, lossless, so perception can be re-run on it (`roi`: the part
+        the measurement looked at, in full-image pixels; None keeps it whole)."""
+        self.ctx.emit_frame(frame.camera, frame.image, full=True, reason=f"{reason}:{self.name}", roi=roi)
 
     def command(self, device: str, command: str, **args: Any) -> None:
         """Log a device command."""

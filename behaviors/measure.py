@@ -18,6 +18,7 @@ from perception import attitude, circles, edges, matching
 from perception.errors import PerceptionError
 
 RoiFn = Callable[[CellLeaf, Frame], tuple[int, int, int, int] | None]
+EDGE_BAND_PX = 48  # rows kept either side of an edge the attitude was measured on (+-3 deg over 1280 px)
 
 
 class MeasureCircle(CellLeaf):
@@ -43,7 +44,7 @@ class MeasureCircle(CellLeaf):
             fit = circles.measure_circle(frame.image, radius_px, roi=roi)
         except PerceptionError as error:
             self.perception("circle", False, "circle_not_found", {}, {})
-            self.ctx.emit_frame(frame.camera, frame.image, True, "circle_not_found")
+            self.keep_frame(frame, "circle_not_found")
             return self.fail("circle_not_found", str(error))
         ok = fit.inlier_share >= self.min_inlier_share and fit.rms_px <= self.max_rms_px
         center_mm = top_px_to_world_mm(fit.center_px, self.ctx.devices.w1.position(), frame.image.shape,
@@ -53,11 +54,12 @@ class MeasureCircle(CellLeaf):
                          "center_mm": list(center_mm)},
                         {"rms_px": fit.rms_px, "inlier_share": fit.inlier_share, "n_points": fit.n_points})
         if not ok:
-            self.ctx.emit_frame(frame.camera, frame.image, True, "circle_untrusted")
+            self.keep_frame(frame, "circle_untrusted")
             return self.fail("circle_untrusted",
                              f"inlier share {fit.inlier_share:.2f}, rms {fit.rms_px:.2f} px")
         self.set(self.px_key, tuple(fit.center_px))
         self.set(self.mm_key, center_mm)
+        self.keep_frame(frame, "used_by", roi_around(fit.center_px, fit.radius_px + 24, frame.image.shape))
         return Status.SUCCESS
 
 
@@ -90,11 +92,12 @@ class MatchACentre(CellLeaf):
         self.perception("match", found.ok, found.reason, {"center_px": list(found.center_px)},
                         {"score": found.score, "psr": found.psr, "second_peak_ratio": found.second_peak_ratio})
         if not found.ok:
-            self.ctx.emit_frame(frame.camera, frame.image, True, "match_untrusted")
+            self.keep_frame(frame, "match_untrusted", roi)
             return self.fail("match_untrusted",
                              f"{found.reason} (score {found.score:.3f}, psr {found.psr:.1f}, "
                              f"second peak {found.second_peak_ratio:.2f})")
         self.set("a/center_px", tuple(found.center_px))
+        self.keep_frame(frame, "used_by", roi)
         return Status.SUCCESS
 
 
@@ -119,10 +122,11 @@ class FitACentre(CellLeaf):
                         {"center_px": list(fit.center_px), "radius_px": fit.radius_px},
                         {"rms_px": fit.rms_px, "inlier_share": fit.inlier_share, "n_points": fit.n_points})
         if not ok:
-            self.ctx.emit_frame(frame.camera, frame.image, True, "fit_untrusted")
+            self.keep_frame(frame, "fit_untrusted", roi)
             return self.fail("fit_untrusted", f"inlier share {fit.inlier_share:.2f} below "
                              f"{self.ctx.process.fallback_min_inlier_share:.2f}")
         self.set("a/center_px", tuple(fit.center_px))
+        self.keep_frame(frame, "used_by", roi)
         return Status.SUCCESS
 
 
@@ -158,12 +162,15 @@ class MeasureBAttitude(CellLeaf):
             try:
                 fit = edges.measure_edge_angle(frame.image)
             except PerceptionError as error:
-                self.ctx.emit_frame(frame.camera, frame.image, True, "edge_not_found")
+                self.keep_frame(frame, "edge_not_found")
                 return self.fail("edge_not_found", f"{frame.camera}: {error}")
             if fit.rms_px > self.max_rms_px:
-                self.ctx.emit_frame(frame.camera, frame.image, True, "edge_untrusted")
+                self.keep_frame(frame, "edge_untrusted")
                 return self.fail("edge_untrusted", f"{frame.camera}: rms {fit.rms_px:.2f} px")
             fits.append(fit)
+            rows, cols = frame.image.shape
+            band = (0, max(0, int(fit.offset_px) - EDGE_BAND_PX), cols, min(rows, int(fit.offset_px) + EDGE_BAND_PX))
+            self.keep_frame(frame, "used_by", band)
         phi = (90.0 - fits[0].angle_deg, 90.0 - fits[1].angle_deg)
         self.set("b/attitude_deg", phi)
         self.perception("edge", True, "", {"phi_deg": list(phi)},

@@ -144,15 +144,17 @@ class Run:
         elif name in self.stage_start_ns:
             self.stages[name] = self.stages.get(name, 0.0) + (now - self.stage_start_ns.pop(name)) / NS_PER_S
 
-    def _emit_frame(self, camera: str, image: np.ndarray, full: bool, reason: str) -> None:
-        if full and id(image) in self._written_full:
-            return  # a frame several leaves refused is kept once
-        if full:
-            self._remember_full(image)
-            self.rec.frame(camera, image, self._log_time(), full=True, reason=reason)
+    def _emit_frame(self, camera: str, image: np.ndarray, *, full: bool = False, reason: str = "",
+                    roi: tuple[int, int, int, int] | None = None) -> None:
+        if not full:
+            self._ring[camera].append((self._log_time(), image))
+            self.rec.frame(camera, image, self._log_time())
             return
-        self._ring[camera].append((self._log_time(), image))
-        self.rec.frame(camera, image, self._log_time(), full=False)
+        if roi is None and id(image) in self._written_full:
+            return  # a frame several leaves refused is kept whole once
+        if roi is None:
+            self._remember_full(image)
+        self.rec.frame(camera, image, self._log_time(), full=True, reason=reason, preview=False, roi_px=roi)
 
     def _remember_full(self, image: np.ndarray) -> None:
         self._written_full[id(image)] = image
@@ -165,7 +167,7 @@ class Run:
             for t_ns, image in frames:
                 if id(image) not in self._written_full:
                     self._remember_full(image)
-                    self.rec.frame(camera, image, t_ns, full=True, reason=f"before_failure:{why}")
+                    self.rec.frame(camera, image, t_ns, full=True, reason=f"before_failure:{why}", preview=False)
             frames.clear()
 
     def _on_transition(self, change: Transition) -> None:

@@ -149,18 +149,30 @@ class Recorder:
         *,
         full: bool = False,
         reason: str = "",
+        preview: bool = True,
+        roi_px: tuple[int, int, int, int] | None = None,
     ) -> None:
-        """Log a camera frame (rows, cols) uint8: a ~320 px JPEG preview always, a full PNG if `full`.
+        """Log a camera frame (rows, cols) uint8: a ~320 px JPEG preview (unless `preview` is False) and,
+        if `full`, a lossless PNG.
 
         The full frame's frame_id is "<camera>:<reason>" (just "<camera>" without a reason), so a
-        replay can tell why it was kept ("used_by:FindCentreA", "before_failure", ...).
+        replay can tell why it was kept ("used_by:FindCentreA", "before_failure", ...). With `roi_px`
+        = (u0, v0, u1, v1) only that window is kept, and the payload's `roi_px` says where it lies, so
+        perception can be re-run on it in full-image pixel coordinates.
         """
-        preview_topic = camera_topic(camera, full=False)
-        preview = images.compressed_image(images.preview_jpeg(image), "jpeg", camera, log_time_ns)
-        self._write_bytes(preview_topic, encode(preview), log_time_ns)
+        if preview:
+            preview_payload = images.compressed_image(images.preview_jpeg(image), "jpeg", camera, log_time_ns)
+            self._write_bytes(camera_topic(camera, full=False), encode(preview_payload), log_time_ns)
         if full:
             frame_id = f"{camera}:{reason}" if reason else camera
-            full_frame = images.compressed_image(images.full_png(image), "png", frame_id, log_time_ns)
+            kept = image
+            if roi_px is not None:
+                u0, v0, u1, v1 = (int(c) for c in roi_px)
+                kept = image[max(v0, 0):v1, max(u0, 0):u1]
+            full_frame = images.compressed_image(images.full_png(kept), "png", frame_id, log_time_ns)
+            if roi_px is not None:
+                full_frame["roi_px"] = [max(int(roi_px[0]), 0), max(int(roi_px[1]), 0),
+                                        int(roi_px[0]) + kept.shape[1], int(roi_px[1]) + kept.shape[0]]
             self._write_bytes(camera_topic(camera, full=True), encode(full_frame), log_time_ns)
 
     def log(

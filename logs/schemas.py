@@ -231,6 +231,10 @@ FOXGLOVE_COMPRESSED_IMAGE: JsonSchema = {
         "frame_id": {"type": "string", "description": "Frame of reference for the image."},
         "data": {"type": "string", "contentEncoding": "base64", "description": "Compressed image data"},
         "format": {"type": "string", "description": "Image format: png, jpeg, webp or avif"},
+        "roi_px": {
+            "type": "array", "items": {"type": "integer"}, "minItems": 4, "maxItems": 4,
+            "description": "microcell: (u0, v0, u1, v1) of a cropped frame in the camera's full image",
+        },
     },
     "required": ["timestamp", "frame_id", "data", "format"],
 }
