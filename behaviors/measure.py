@@ -1,32 +1,74 @@
 """Measurement leaves (`Check*`-style: they answer in the tick they start): circles, matching, attitude.
 
-The work is done by `perception`; these leaves choose the inputs, judge the quality figures, write the
-result to the blackboard and log both.
+The work is done by `perception`. Each measuring leaf has a pure `judge(image, cal, process, origin)`: the
+measurement and the decision on its quality figures, for an image whose pixel (0, 0) is `origin` of the
+camera's full frame. `update()` runs it on the live frame, writes the blackboard and logs both; `cell
+reperceive` runs the same `judge` on the logged frames with changed parameters.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from py_trees.common import Status
 
+from behaviors.context import Roi
 from behaviors.geometry import roi_around, top_px_to_world_mm
 from behaviors.leaf import CellLeaf
+from behaviors.params import ProcessParams
 from devices.protocols import Frame
 from perception import attitude, circles, edges, matching
+from perception.calibration import CellCalibration
 from perception.errors import PerceptionError
 
-RoiFn = Callable[[CellLeaf, Frame], tuple[int, int, int, int] | None]
+RoiFn = Callable[[CellLeaf, Frame], Roi | None]
 EDGE_BAND_PX = 48  # rows kept either side of an edge the attitude was measured on (+-3 deg over 1280 px)
+Origin = tuple[int, int]
 
 
-class MeasureCircle(CellLeaf):
+@dataclass(frozen=True)
+class Judgement:
+    """A measurement and the leaf's decision on it. `result` in full-frame pixels (and deg)."""
+
+    ok: bool
+    reason: str
+    message: str
+    kind: str
+    result: dict[str, Any] = field(default_factory=dict)
+    quality: dict[str, Any] = field(default_factory=dict)
+
+
+def _shift(roi: Roi | None, origin: Origin) -> Roi | None:
+    """A full-frame roi in the coordinates of an image whose (0, 0) is `origin`."""
+    if roi is None:
+        return None
+    return roi[0] - origin[0], roi[1] - origin[1], roi[2] - origin[0], roi[3] - origin[1]
+
+
+class JudgingLeaf(CellLeaf):
+    """A leaf whose decision is a pure function of one image (see the module docstring)."""
+
+    kind = ""
+
+    def judge(self, image: np.ndarray, cal: CellCalibration, process: ProcessParams,
+              origin: Origin = (0, 0), roi: Roi | None = None) -> Judgement:
+        raise NotImplementedError
+
+    def _log(self, judgement: Judgement) -> None:
+        self.perception(judgement.kind, judgement.ok, judgement.reason, judgement.result, judgement.quality)
+
+
+class MeasureCircle(JudgingLeaf):
     """Fit the circle of radius in `radius_mm` (min, max) in the top-view frame at `frame_key`.
 
     Writes its centre in pixels to `px_key` and in world mm (from W1's position) to `mm_key`.
     FAILURE `circle_not_found` or `circle_untrusted` (inlier share or rms outside bounds).
     """
+
+    kind = "circle"
 
     def __init__(self, name: str, frame_key: str, radius_mm: tuple[float, float], px_key: str,
                  mm_key: str, *, min_inlier_share: float = 0.6, max_rms_px: float = 1.5,
@@ -35,98 +77,152 @@ class MeasureCircle(CellLeaf):
         self.frame_key, self.radius_mm, self.px_key, self.mm_key = frame_key, radius_mm, px_key, mm_key
         self.min_inlier_share, self.max_rms_px, self.roi = min_inlier_share, max_rms_px, roi
 
+    def min_inlier(self, process: ProcessParams) -> float:
+        return self.min_inlier_share
+
+    def judge(self, image: np.ndarray, cal: CellCalibration, process: ProcessParams,
+              origin: Origin = (0, 0), roi: Roi | None = None) -> Judgement:
+        px_per_mm = 1000.0 / cal.c1_um_per_px
+        radius_px = (self.radius_mm[0] * px_per_mm, self.radius_mm[1] * px_per_mm)
+        try:
+            fit = circles.measure_circle(image, radius_px, roi=_shift(roi, origin))
+        except PerceptionError as error:
+            return Judgement(False, "circle_not_found", str(error), self.kind)
+        centre = (fit.center_px[0] + origin[0], fit.center_px[1] + origin[1])
+        min_share = self.min_inlier(process)
+        ok = fit.inlier_share >= min_share and fit.rms_px <= self.max_rms_px
+        return Judgement(ok, "" if ok else "circle_untrusted",
+                         f"inlier share {fit.inlier_share:.2f} (min {min_share:.2f}), rms {fit.rms_px:.2f} px",
+                         self.kind, {"center_px": list(centre), "radius_px": fit.radius_px},
+                         {"rms_px": fit.rms_px, "inlier_share": fit.inlier_share, "n_points": fit.n_points})
+
+    def frame_roi(self, frame: Frame) -> Roi | None:
+        return self.roi(self, frame) if self.roi else None
+
     def update(self) -> Status:
         frame: Frame = self.get(self.frame_key)
-        px_per_mm = 1000.0 / self.ctx.calibration.c1_um_per_px
-        radius_px = (self.radius_mm[0] * px_per_mm, self.radius_mm[1] * px_per_mm)
-        roi = self.roi(self, frame) if self.roi else None
-        try:
-            fit = circles.measure_circle(frame.image, radius_px, roi=roi)
-        except PerceptionError as error:
-            self.perception("circle", False, "circle_not_found", {}, {})
-            self.keep_frame(frame, "circle_not_found")
-            return self.fail("circle_not_found", str(error))
-        ok = fit.inlier_share >= self.min_inlier_share and fit.rms_px <= self.max_rms_px
-        center_mm = top_px_to_world_mm(fit.center_px, self.ctx.devices.w1.position(), frame.image.shape,
-                                       self.ctx.calibration)
-        self.perception("circle", ok, "" if ok else "circle_untrusted",
-                        {"center_px": list(fit.center_px), "radius_px": fit.radius_px,
-                         "center_mm": list(center_mm)},
-                        {"rms_px": fit.rms_px, "inlier_share": fit.inlier_share, "n_points": fit.n_points})
-        if not ok:
-            self.keep_frame(frame, "circle_untrusted")
-            return self.fail("circle_untrusted",
-                             f"inlier share {fit.inlier_share:.2f}, rms {fit.rms_px:.2f} px")
-        self.set(self.px_key, tuple(fit.center_px))
-        self.set(self.mm_key, center_mm)
-        self.keep_frame(frame, "used_by", roi_around(fit.center_px, fit.radius_px + 24, frame.image.shape))
+        roi = self.frame_roi(frame)
+        judgement = self.judge(frame.image, self.ctx.calibration, self.ctx.process, roi=roi)
+        self._log(judgement)
+        if not judgement.ok:
+            self.keep_frame(frame, judgement.reason, roi)
+            return self.fail(judgement.reason, judgement.message)
+        centre = tuple(judgement.result["center_px"])
+        self.set(self.px_key, centre)
+        self.set(self.mm_key, top_px_to_world_mm(centre, self.ctx.devices.w1.position(), frame.image.shape,
+                                                 self.ctx.calibration))
+        self.keep_frame(frame, "used_by", roi_around(centre, judgement.result["radius_px"] + 24, frame.image.shape))
         return Status.SUCCESS
 
 
-class MatchACentre(CellLeaf):
+class FitACentre(MeasureCircle):
+    """Fallback: A's inner-circle centre by a robust circle fit (stains rejected as outliers), near B.
+
+    Trusted only with `process.fallback_min_inlier_share` of the edge found; FAILURE `circle_untrusted`.
+    """
+
+    def __init__(self, name: str, frame_key: str = "top/frame") -> None:
+        super().__init__(name, frame_key, (0.0, 0.0), "a/center_px", "a/center_mm_fit", reads=("b/center_px",))
+
+    def min_inlier(self, process: ProcessParams) -> float:
+        return process.fallback_min_inlier_share
+
+    def judge(self, image: np.ndarray, cal: CellCalibration, process: ProcessParams,
+              origin: Origin = (0, 0), roi: Roi | None = None) -> Judgement:
+        self.radius_mm = (0.9 * process.a_inner_radius_mm, 1.1 * process.a_inner_radius_mm)
+        return super().judge(image, cal, process, origin, roi)
+
+    def frame_roi(self, frame: Frame) -> Roi | None:
+        r_in = self.ctx.process.a_inner_radius_mm * 1000.0 / self.ctx.calibration.c1_um_per_px
+        return roi_around(self.get("b/center_px"), r_in + 120, frame.image.shape)
+
+
+class MatchACentre(JudgingLeaf):
     """Find A's inner circle in the top view by matching the model template near B's centre.
 
     Writes `a/center_px`. FAILURE `match_untrusted` when the match's confidence figures refuse it.
     """
 
+    kind = "match"
+
     def __init__(self, name: str, frame_key: str = "top/frame", search_half_px: float = 60.0) -> None:
         super().__init__(name, reads=(frame_key, "b/center_px"), writes=("a/center_px",))
         self.frame_key = frame_key
         self.search_half_px = search_half_px
-        self._template: np.ndarray | None = None
+        self._templates: dict[tuple[float, float], np.ndarray] = {}
 
-    def template(self) -> np.ndarray:
-        if self._template is None:
-            process, px_per_mm = self.ctx.process, 1000.0 / self.ctx.calibration.c1_um_per_px
-            r_in = process.a_inner_radius_mm * px_per_mm
-            size = int(2 * (r_in + 45)) | 1
-            self._template = matching.ring_template(r_in, r_in + 60, size)
-        return self._template
+    def template(self, cal: CellCalibration, process: ProcessParams) -> np.ndarray:
+        key = (cal.c1_um_per_px, process.a_inner_radius_mm)
+        if key not in self._templates:
+            r_in = process.a_inner_radius_mm * 1000.0 / cal.c1_um_per_px
+            self._templates[key] = matching.ring_template(r_in, r_in + 60, int(2 * (r_in + 45)) | 1)
+        return self._templates[key]
+
+    def judge(self, image: np.ndarray, cal: CellCalibration, process: ProcessParams,
+              origin: Origin = (0, 0), roi: Roi | None = None) -> Judgement:
+        found = matching.match(image, self.template(cal, process), roi=_shift(roi, origin))
+        centre = [found.center_px[0] + origin[0], found.center_px[1] + origin[1]]
+        return Judgement(found.ok, "" if found.ok else "match_untrusted",
+                         f"{found.reason or 'trusted'} (score {found.score:.3f}, psr {found.psr:.1f}, "
+                         f"second peak {found.second_peak_ratio:.2f})", self.kind, {"center_px": centre},
+                         {"score": found.score, "psr": found.psr, "second_peak_ratio": found.second_peak_ratio,
+                          "match_reason": found.reason})
 
     def update(self) -> Status:
         frame: Frame = self.get(self.frame_key)
-        template = self.template()
-        half = (template.shape[0] - 1) / 2 + self.search_half_px
-        roi = roi_around(self.get("b/center_px"), half, frame.image.shape)
-        found = matching.match(frame.image, template, roi=roi)
-        self.perception("match", found.ok, found.reason, {"center_px": list(found.center_px)},
-                        {"score": found.score, "psr": found.psr, "second_peak_ratio": found.second_peak_ratio})
-        if not found.ok:
-            self.keep_frame(frame, "match_untrusted", roi)
-            return self.fail("match_untrusted",
-                             f"{found.reason} (score {found.score:.3f}, psr {found.psr:.1f}, "
-                             f"second peak {found.second_peak_ratio:.2f})")
-        self.set("a/center_px", tuple(found.center_px))
+        template = self.template(self.ctx.calibration, self.ctx.process)
+        roi = roi_around(self.get("b/center_px"), (template.shape[0] - 1) / 2 + self.search_half_px,
+                         frame.image.shape)
+        judgement = self.judge(frame.image, self.ctx.calibration, self.ctx.process, roi=roi)
+        self._log(judgement)
+        if not judgement.ok:
+            self.keep_frame(frame, judgement.reason, roi)
+            return self.fail(judgement.reason, judgement.message)
+        self.set("a/center_px", tuple(judgement.result["center_px"]))
         self.keep_frame(frame, "used_by", roi)
         return Status.SUCCESS
 
 
-class FitACentre(CellLeaf):
-    """Fallback: A's inner-circle centre by a robust circle fit (stains rejected as outliers)."""
+class MeasureBAttitude(JudgingLeaf):
+    """B's attitude (phi_x, phi_y) in deg from its edge contour in the front and side views."""
 
-    def __init__(self, name: str, frame_key: str = "top/frame") -> None:
-        super().__init__(name, reads=(frame_key, "b/center_px"), writes=("a/center_px",))
-        self.frame_key = frame_key
+    kind = "edge"
+
+    def __init__(self, name: str, max_rms_px: float = 1.0) -> None:
+        super().__init__(name, reads=("front/frame", "side/frame"), writes=("b/attitude_deg",))
+        self.max_rms_px = max_rms_px
+
+    def judge(self, image: np.ndarray, cal: CellCalibration, process: ProcessParams,
+              origin: Origin = (0, 0), roi: Roi | None = None) -> Judgement:
+        """One view's edge: its angle (deg from u toward +v) and phi = 90 - angle (eqs 6-7)."""
+        try:
+            fit = edges.measure_edge_angle(image, roi=_shift(roi, origin))
+        except PerceptionError as error:
+            return Judgement(False, "edge_not_found", str(error), self.kind)
+        ok = fit.rms_px <= self.max_rms_px
+        return Judgement(ok, "" if ok else "edge_untrusted", f"rms {fit.rms_px:.2f} px", self.kind,
+                         {"angle_deg": fit.angle_deg, "phi_deg": 90.0 - fit.angle_deg,
+                          "offset_px": fit.offset_px + origin[1]},
+                         {"rms_px": fit.rms_px, "n_points": fit.n_points})
 
     def update(self) -> Status:
-        frame: Frame = self.get(self.frame_key)
-        px_per_mm = 1000.0 / self.ctx.calibration.c1_um_per_px
-        r_in = self.ctx.process.a_inner_radius_mm * px_per_mm
-        roi = roi_around(self.get("b/center_px"), r_in + 120, frame.image.shape)
-        try:
-            fit = circles.measure_circle(frame.image, (0.9 * r_in, 1.1 * r_in), roi=roi)
-        except PerceptionError as error:
-            return self.fail("fit_failed", str(error))
-        ok = fit.inlier_share >= self.ctx.process.fallback_min_inlier_share
-        self.perception("circle", ok, "" if ok else "fit_untrusted",
-                        {"center_px": list(fit.center_px), "radius_px": fit.radius_px},
-                        {"rms_px": fit.rms_px, "inlier_share": fit.inlier_share, "n_points": fit.n_points})
-        if not ok:
-            self.keep_frame(frame, "fit_untrusted", roi)
-            return self.fail("fit_untrusted", f"inlier share {fit.inlier_share:.2f} below "
-                             f"{self.ctx.process.fallback_min_inlier_share:.2f}")
-        self.set("a/center_px", tuple(fit.center_px))
-        self.keep_frame(frame, "used_by", roi)
+        phis, quality = [], []
+        for key in ("front/frame", "side/frame"):
+            frame: Frame = self.get(key)
+            judgement = self.judge(frame.image, self.ctx.calibration, self.ctx.process)
+            if not judgement.ok:
+                self._log(judgement)
+                self.keep_frame(frame, judgement.reason)
+                return self.fail(judgement.reason, f"{frame.camera}: {judgement.message}")
+            rows, cols = frame.image.shape
+            edge_v = int(judgement.result["offset_px"])
+            band = (0, max(0, edge_v - EDGE_BAND_PX), cols, min(rows, edge_v + EDGE_BAND_PX))
+            self.keep_frame(frame, "used_by", band)
+            phis.append(judgement.result["phi_deg"])
+            quality.append(judgement.quality)
+        self.set("b/attitude_deg", (phis[0], phis[1]))
+        self.perception("edge", True, "", {"phi_deg": phis},
+                        {"rms_px": [q["rms_px"] for q in quality], "n_points": [q["n_points"] for q in quality]})
         return Status.SUCCESS
 
 
@@ -145,34 +241,4 @@ class ComputeAttitudeTarget(CellLeaf):
         self.set("attitude/target_deg", (float(target[0]), float(target[1])))
         self.perception("attitude", True, "", {"normal": [float(c) for c in normal],
                                                "phi_target_deg": list(target)}, {})
-        return Status.SUCCESS
-
-
-class MeasureBAttitude(CellLeaf):
-    """B's attitude (phi_x, phi_y) in deg from its edge contour in the front and side views."""
-
-    def __init__(self, name: str, max_rms_px: float = 1.0) -> None:
-        super().__init__(name, reads=("front/frame", "side/frame"), writes=("b/attitude_deg",))
-        self.max_rms_px = max_rms_px
-
-    def update(self) -> Status:
-        fits = []
-        for key in ("front/frame", "side/frame"):
-            frame: Frame = self.get(key)
-            try:
-                fit = edges.measure_edge_angle(frame.image)
-            except PerceptionError as error:
-                self.keep_frame(frame, "edge_not_found")
-                return self.fail("edge_not_found", f"{frame.camera}: {error}")
-            if fit.rms_px > self.max_rms_px:
-                self.keep_frame(frame, "edge_untrusted")
-                return self.fail("edge_untrusted", f"{frame.camera}: rms {fit.rms_px:.2f} px")
-            fits.append(fit)
-            rows, cols = frame.image.shape
-            band = (0, max(0, int(fit.offset_px) - EDGE_BAND_PX), cols, min(rows, int(fit.offset_px) + EDGE_BAND_PX))
-            self.keep_frame(frame, "used_by", band)
-        phi = (90.0 - fits[0].angle_deg, 90.0 - fits[1].angle_deg)
-        self.set("b/attitude_deg", phi)
-        self.perception("edge", True, "", {"phi_deg": list(phi)},
-                        {"rms_px": [f.rms_px for f in fits], "n_points": [f.n_points for f in fits]})
         return Status.SUCCESS

@@ -11,9 +11,12 @@ import logging
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from cell.config import ConfigError, load_config
+
+if TYPE_CHECKING:
+    from logs.reader import LogContents
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
 
@@ -52,16 +55,20 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 
 def _cmd_replay(args: argparse.Namespace) -> int:
-    from logs.reader import LogError, read_log
     from logs.replay import analyse, format_summary, state_at_tick
 
-    try:
-        contents = read_log(args.file)
-    except LogError as error:
-        raise UsageError(str(error)) from None
+    contents = _read(args.file)
     analysis = analyse(contents)
-    if args.at_tick is not None:
-        analysis["at_tick"] = state_at_tick(contents, args.at_tick)
+    at_tick = args.at_tick
+    if args.at_time is not None:
+        # the last tick at or before that sim time
+        at_tick = 0
+        for payload in contents.payloads("/tree/tick"):
+            if payload["sim_time_ns"] > args.at_time * 1e9:
+                break
+            at_tick = int(payload["tick"])
+    if at_tick is not None:
+        analysis["at_tick"] = state_at_tick(contents, at_tick)
     if args.plots:
         from logs.plots import write_plots
 
@@ -74,9 +81,66 @@ def _cmd_replay(args: argparse.Namespace) -> int:
         _print_json(analysis)
     else:
         sys.stdout.write(format_summary(analysis) + "\n")
-        if args.at_tick is not None:
+        if at_tick is not None:
             sys.stdout.write(str(analysis["at_tick"].get("text", "")) + "\n")
     return EXIT_OK
+
+
+def _read(path: str) -> LogContents:
+    from logs.reader import LogError, read_log
+
+    try:
+        return read_log(path)
+    except LogError as error:
+        raise UsageError(str(error)) from None
+
+
+def _cmd_reperceive(args: argparse.Namespace) -> int:
+    from cell.reperceive import reperceive, summarise
+
+    contents = _read(args.file)
+    config = load_config(args.config) if args.config else None
+    decisions = reperceive(contents, config)
+    summary = summarise(decisions)
+    if args.json:
+        _print_json(summary)
+        return EXIT_OK
+    from rich.console import Console
+    from rich.table import Table
+
+    table = Table("tick", "leaf", "camera", "logged", "now", "shift px", title=f"Re-perceived {args.file}")
+    for d in decisions:
+        style = "bold red" if d.differs else ""
+        table.add_row(str(d.tick), d.leaf, d.camera, d.was_reason or ("ok" if d.was_ok else "-"),
+                      d.now_reason or "ok", f"{d.shift_px:.3f}" if d.shift_px is not None else "", style=style)
+    console = Console()
+    console.print(table)
+    console.print(f"{summary['frames']} decision frames, {summary['differing']} decisions would now differ")
+    return EXIT_OK
+
+
+def _cmd_rerun(args: argparse.Namespace) -> int:
+    import tempfile
+
+    from cell.rerun import rerun
+
+    contents = _read(args.file)
+    config = load_config(args.config) if args.config else None
+    with tempfile.TemporaryDirectory() as folder:
+        out = Path(args.out) if args.out else Path(folder) / "rerun.mcap"
+        report = rerun(contents, out, config)
+    if args.json:
+        _print_json(report.to_json())
+    elif report.identical:
+        sys.stdout.write(f"identical: {report.logged_ticks} ticks re-simulated, outcome {report.result.outcome}\n")
+    else:
+        sys.stdout.write(f"diverges at tick {report.first_difference_tick} "
+                         f"(logged {report.logged_ticks} ticks, rerun {report.rerun_ticks});\n"
+                         f"  logged: {report.to_json()['logged_at_difference']}\n"
+                         f"  rerun:  {report.to_json()['rerun_at_difference']}\n"
+                         f"new outcome: {report.result.outcome} {report.result.failed_leaf or ''} "
+                         f"{report.result.reason}\n")
+    return EXIT_OK if report.identical else EXIT_FAILED
 
 
 def _cmd_tree(args: argparse.Namespace) -> int:
@@ -137,9 +201,23 @@ def build_parser() -> argparse.ArgumentParser:
     replay.add_argument("file")
     replay.add_argument("--json", action="store_true")
     replay.add_argument("--at-tick", type=int, help="the tree and blackboard at this tick")
+    replay.add_argument("--at-time", type=float, metavar="T", help="the same at sim time T (s)")
     replay.add_argument("--plots", help="write PNG plots into this folder")
     replay.add_argument("--report", help="write a self-contained HTML report")
     replay.set_defaults(func=_cmd_replay)
+
+    reperceive = sub.add_parser("reperceive", help="re-run perception on a log's frames with changed parameters")
+    reperceive.add_argument("file")
+    reperceive.add_argument("--config", help="TOML config with the changed parameters (default: the run's)")
+    reperceive.add_argument("--json", action="store_true")
+    reperceive.set_defaults(func=_cmd_reperceive)
+
+    rerun = sub.add_parser("rerun", help="re-simulate a logged run and compare its tick trace")
+    rerun.add_argument("file")
+    rerun.add_argument("--config", help="TOML config to re-simulate with (default: the run's)")
+    rerun.add_argument("--out", help="keep the re-simulated log here")
+    rerun.add_argument("--json", action="store_true")
+    rerun.set_defaults(func=_cmd_rerun)
 
     tree = sub.add_parser("tree", help="print the assembly tree")
     tree.add_argument("--format", choices=("text", "dot"), default="text")

@@ -60,3 +60,37 @@ def test_tree_prints_every_stage(capsys: pytest.CaptureFixture[str]) -> None:
         assert name in text
     assert main(["tree", "--format", "dot"]) == 0
     assert capsys.readouterr().out.startswith("digraph")
+
+
+def test_rerun_reproduces_the_trace_and_reports_a_divergence(tmp_path: Path,
+                                                             capsys: pytest.CaptureFixture[str]) -> None:
+    log = tmp_path / "run.mcap"
+    assert main(["run", "--seed", "5", "--out", str(log), "--json"]) == 0
+    capsys.readouterr()
+    assert main(["rerun", str(log), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["identical"] is True
+    changed = tmp_path / "changed.toml"
+    changed.write_text("[control.centre]\nkp = 0.2\nki = 0.5\nperiod_s = 0.9\ntolerance = 0.4\nmax_step = 40.0\n")
+    assert main(["rerun", str(log), "--config", str(changed), "--json"]) == 1
+    report = json.loads(capsys.readouterr().out)
+    assert report["identical"] is False
+    assert report["first_difference_tick"] > 1
+    assert report["outcome"] in ("success", "aborted", "failed")
+
+
+def test_reperceive_agrees_with_the_run_and_sees_a_stricter_config(tmp_path: Path,
+                                                                 capsys: pytest.CaptureFixture[str]) -> None:
+    log = tmp_path / "stain.mcap"
+    assert main(["run", "--seed", "3", "--fault", "stain", "--out", str(log), "--json"]) == 0
+    capsys.readouterr()
+    assert main(["reperceive", str(log), "--json"]) == 0
+    same = json.loads(capsys.readouterr().out)
+    assert same["frames"] > 20
+    assert same["differing"] == 0
+    assert same["max_shift_px"] < 0.05
+    strict = tmp_path / "strict.toml"
+    strict.write_text("[process]\nfallback_min_inlier_share = 1.0\n")
+    assert main(["reperceive", str(log), "--config", str(strict), "--json"]) == 0
+    changed = json.loads(capsys.readouterr().out)
+    assert changed["differing"] > 0
+    assert {c["leaf"] for c in changed["changes"]} >= {"FitACentre"}
