@@ -74,6 +74,7 @@ class CellContext:
     emit_frame: EmitFrame = _discard_frame
     failures: list[FailureRecord] = field(default_factory=list)
     blackboard_writes: list[tuple[str, Any, Any, str]] = field(default_factory=list)
+    part_released: bool = False  # set by the release leaf: from then on the vacuum may be off
 
     def now_s(self) -> float:
         """Run time in seconds."""

@@ -48,6 +48,7 @@ class ReleaseVacuum(CellLeaf):
 
     def update(self) -> Status:
         self.command("vacuum", "vacuum_off")
+        self.ctx.part_released = True  # before the call: the watchdog must not take the release for a loss
         self.ctx.devices.vacuum.vacuum_off()
         return Status.SUCCESS
 

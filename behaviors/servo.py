@@ -13,6 +13,7 @@ import numpy as np
 import py_trees
 from py_trees.common import Status
 
+from behaviors.context import CellContext, FailureRecord
 from behaviors.controllers import IncrementalPI, IncrementalPID, SettleCounter
 from behaviors.leaf import CellLeaf
 from behaviors.params import ServoParams
@@ -65,6 +66,19 @@ class ServoLoop(py_trees.decorators.Decorator):
         super().__init__(name=name, child=child)
         self.servo = servo
         self.reason = ""
+        self._ctx: CellContext | None = None
+
+    def setup(self, **kwargs: Any) -> None:
+        context = kwargs.get("context")
+        self._ctx = context if isinstance(context, CellContext) else None
+
+    def _fail(self, reason: str, message: str) -> Status:
+        self.reason = reason
+        self.feedback_message = f"{reason}: {message}"
+        if self._ctx is not None:
+            self._ctx.failures.append(FailureRecord(self.name, str(self.id), reason, message,
+                                                    self._ctx.clock.now_ns()))
+        return Status.FAILURE
 
     def initialise(self) -> None:
         self.servo.reset()
@@ -82,9 +96,8 @@ class ServoLoop(py_trees.decorators.Decorator):
             self.feedback_message = f"settled after {self.servo.periods} periods"
             return Status.SUCCESS
         if self.servo.periods >= self.servo.params.max_periods:
-            self.reason = "not_converged"
-            self.feedback_message = f"not_converged: error {self.servo.last_error} after {self.servo.periods} periods"
-            return Status.FAILURE
+            return self._fail("not_converged", f"error {np.round(self.servo.last_error, 4).tolist()} "
+                              f"{self.servo.unit} after {self.servo.periods} periods")
         self.feedback_message = f"period {self.servo.periods}: error {np.round(self.servo.last_error, 4)}"
         return Status.RUNNING
 

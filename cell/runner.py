@@ -304,8 +304,11 @@ class Run:
                           for f in self.ctx.failures])
 
     def _external_stop(self) -> str | None:
+        """Supervision between ticks: e-stop, the vacuum watchdog, an operator's abort."""
         if self.sim.estop_requested(self.clock.now_ns()):
-            return "estop: emergency stop pressed"
+            return "estop"
+        if not self.ctx.part_released and self.tick > 1 and not self.devices.vacuum.is_on():
+            return "fault:vacuum:vacuum_loss"
         if self.should_abort is not None:
             return self.should_abort()
         return None
