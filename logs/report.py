@@ -75,14 +75,22 @@ def _tick_lookup(contents: LogContents) -> tuple[list[int], list[int]]:
     return [m.log_time_ns for m in ticks], [int(m.payload.get("tick", 0)) for m in ticks]
 
 
-def _figure(message: LogMessage, ticks: tuple[list[int], list[int]], *, full: bool) -> str:
+def _epoch_ns(contents: LogContents) -> int:
+    """Log time minus sim time (the runner logs at its start epoch + sim time); 0 if unknown."""
+    for message in contents.iter("/tree/tick"):
+        return message.log_time_ns - int(message.payload.get("sim_time_ns", 0))
+    return 0
+
+
+def _figure(message: LogMessage, ticks: tuple[list[int], list[int]], *, full: bool, epoch_ns: int = 0) -> str:
     payload = message.payload
     mime = "image/png" if payload.get("format") == "png" else "image/jpeg"
     camera, reason = frame_camera_and_reason(payload)
     times, numbers = ticks
     i = bisect.bisect_right(times, message.log_time_ns) - 1
     tick = f"tick {numbers[i]}, " if i >= 0 else ""
-    caption = f"{camera} {'full' if full else 'preview'}: {tick}t = {message.log_time_ns / NS_PER_S:.2f} s"
+    sim_s = (message.log_time_ns - epoch_ns) / NS_PER_S
+    caption = f"{camera} {'full' if full else 'preview'}: {tick}sim t = {sim_s:.2f} s"
     if reason:
         caption += f" ({reason})"
     # the payload's data already is base64 of the PNG/JPEG bytes: inline it as it is
@@ -120,14 +128,16 @@ def render_report(contents: LogContents, *, title: str | None = None) -> str:
     if failure_ns is not None:
         full, previews = frames_around(contents, failure_ns)
         ticks = _tick_lookup(contents)
+        epoch = _epoch_ns(contents)
         label = "the failure" if analysis.get("failed_leaf") or analysis["failures"] else "the end of the log"
         if full or previews:
             parts.append(
-                f"<h2>Frames around {label} (t = {failure_ns / NS_PER_S:.2f} s)</h2><div class='frames'>"
+                f"<h2>Frames around {label} (sim t = {(failure_ns - epoch) / NS_PER_S:.2f} s)</h2>"
+                "<div class='frames'>"
             )
-            parts.extend(_figure(m, ticks, full=True) for m in full)
+            parts.extend(_figure(m, ticks, full=True, epoch_ns=epoch) for m in full)
             parts.append("<br>")
-            parts.extend(_figure(m, ticks, full=False) for m in previews)
+            parts.extend(_figure(m, ticks, full=False, epoch_ns=epoch) for m in previews)
             parts.append("</div>")
     final_tick = _final_tick(analysis)
     if final_tick is not None:
