@@ -29,8 +29,22 @@ def _print_json(obj: Any) -> None:
     sys.stdout.write(json.dumps(obj, indent=2, default=str) + "\n")
 
 
+def _pause_spec(text: str) -> tuple[float, float]:
+    """`T:D`: pause at the first safe point after sim time T s, for D s."""
+    at, sep, hold = text.partition(":")
+    try:
+        value = (float(at), float(hold))
+    except ValueError:
+        value = (-1.0, -1.0)
+    if not sep or not (value[0] >= 0.0 and value[1] >= 0.0):
+        raise argparse.ArgumentTypeError(f"expected T:D (seconds, both >= 0), got {text!r}")
+    return value
+
+
 def _cmd_run(args: argparse.Namespace) -> int:
-    from cell.runner import run_assembly
+    import signal
+
+    from cell.runner import Run
     from devices.sim.faults import parse_fault
     from perception.calibration import CalibrationError
 
@@ -42,9 +56,16 @@ def _cmd_run(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else Path("runs") / f"run-seed{args.seed}.mcap"
     text = Path(args.config).read_text(encoding="utf-8") if args.config else ""
     try:
-        result = run_assembly(config, args.seed, out, faults=faults, realtime=args.realtime, config_text=text)
+        run = Run(config, args.seed, out, faults=faults, realtime=args.realtime, config_text=text,
+                  pauses=args.pause_at)
     except CalibrationError as error:
         raise UsageError(str(error)) from None
+    # Ctrl-C is an operator abort: the run stops safely at the end of the tick and closes its log.
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: run.request_abort("operator_abort"))
+    try:
+        result = run.execute()
+    finally:
+        signal.signal(signal.SIGINT, previous)
     if args.json:
         _print_json(result.to_json())
     else:
@@ -194,6 +215,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--fault", action="append", default=[], metavar="SPEC",
                      help="inject a fault: name[@time_s][:device], e.g. stain, ltmi-dropout@40")
     run.add_argument("--realtime", action="store_true", help="pace the run at wall-clock speed")
+    run.add_argument("--pause-at", action="append", default=[], type=_pause_spec, metavar="T:D",
+                     help="pause at the first safe point after sim time T s, for D s (repeatable)")
     run.add_argument("--json", action="store_true", help="print one JSON object")
     run.set_defaults(func=_cmd_run)
 

@@ -106,12 +106,18 @@ class Run:
 
     def __init__(self, config: CellConfig, seed: int, out: Path, *, faults: Sequence[str] = (),
                  realtime: bool = False, calibration: CellCalibration | None = None,
-                 config_text: str = "", should_abort: Callable[[], str | None] | None = None) -> None:
+                 config_text: str = "", should_abort: Callable[[], str | None] | None = None,
+                 pauses: Sequence[tuple[float, float]] = ()) -> None:
         self.config, self.seed, self.out = config, seed, Path(out)
         self.faults = [*config.run.faults, *faults]
         self.calibration = calibration or load_calibration(config.run.calibration_file)
         self.config_text = config_text
         self.should_abort = should_abort
+        # (request at sim s, hold for s), in time order; plus requests from another thread or a signal
+        self._pauses = sorted((float(at), float(hold)) for at, hold in pauses)
+        self._pause_requested = False
+        self._resume_requested = False
+        self._abort_requested: str | None = None
         self.clock = WallClock() if realtime else SimClock()
         self.sim = SimCell(config.sim, seed, self.clock, faults=self.faults)
         self.tick = 0
@@ -279,6 +285,8 @@ class Run:
                 outcome, reason, failed_leaf = self._conclude(root, assembly, supervisor)
                 break
             stop = self._external_stop()
+            if stop is None and self._pause_due() and self._at_safe_point():
+                stop = self._hold(supervisor)
             if stop is not None:
                 tree.interrupt()
                 self._fault_stop(stop)
@@ -303,12 +311,54 @@ class Run:
                          [{"leaf": f.leaf, "reason": f.reason, "t_s": f.t_ns / NS_PER_S}
                           for f in self.ctx.failures])
 
+    # --- supervision: pause, resume, abort -----------------------------------------------------
+
+    def request_pause(self) -> None:
+        """Pause at the next safe point (thread- and signal-safe: it only sets a flag)."""
+        self._pause_requested = True
+
+    def request_resume(self) -> None:
+        self._resume_requested = True
+
+    def request_abort(self, reason: str = "operator_abort") -> None:
+        """Abort safely at the end of the current tick (e.g. Ctrl-C)."""
+        self._abort_requested = reason
+
+    def _pause_due(self) -> bool:
+        return self._pause_requested or bool(self._pauses and self._pauses[0][0] * NS_PER_S <= self.clock.now_ns())
+
+    def _at_safe_point(self) -> bool:
+        """Between ticks with nothing in flight: no stage moving and the UV lamp off (a pause asked for
+        during the cure waits for its end). Servo periods then restart at the next boundary."""
+        devices = self.devices
+        return not any(stage.is_moving() for stage in (devices.w1, devices.w4, devices.w5)) and not devices.uv.is_on()
+
+    def _hold(self, supervisor: Supervisor) -> str | None:
+        """Paused: run time passes, the tree is not ticked, the devices hold. Returns a stop reason if an
+        e-stop or an abort comes meanwhile, None once resumed."""
+        hold_s = self._pauses.pop(0)[1] if self._pauses and not self._pause_requested else None
+        self._pause_requested = self._resume_requested = False
+        supervisor.send("pause", reason=f"operator pause at a safe point, tick {self.tick}")
+        resume_ns = None if hold_s is None else self.clock.now_ns() + round(hold_s * NS_PER_S)
+        while True:
+            stop = self._external_stop()
+            if stop is not None:
+                return stop
+            if self._resume_requested or (resume_ns is not None and self.clock.now_ns() >= resume_ns):
+                break
+            self.clock.advance(self.config.run.tick_s)
+        self._resume_requested = False
+        supervisor.send("resume", reason=f"resumed after {'operator request' if hold_s is None else f'{hold_s:.1f} s'}")
+        return None
+
     def _external_stop(self) -> str | None:
         """Supervision between ticks: e-stop, the vacuum watchdog, an operator's abort."""
         if self.sim.estop_requested(self.clock.now_ns()):
             return "estop"
         if not self.ctx.part_released and self.tick > 1 and not self.devices.vacuum.is_on():
             return "fault:vacuum:vacuum_loss"
+        if self._abort_requested is not None:
+            return self._abort_requested
         if self.should_abort is not None:
             return self.should_abort()
         return None
