@@ -25,7 +25,8 @@ def test_twenty_pauses_change_nothing_but_time(seed: int, tmp_path: Path) -> Non
     pauses = sorted((rng.uniform(1.0, plain.sim_time_s - 5.0), rng.uniform(0.5, 8.0)) for _ in range(20))
     paused = Run(CellConfig(), seed, tmp_path / "paused.mcap", pauses=pauses).execute()
     assert paused.outcome == plain.outcome == "success"
-    assert paused.truth is not None and plain.truth is not None
+    assert paused.truth is not None
+    assert plain.truth is not None
     assert paused.truth["center_um"] == pytest.approx(plain.truth["center_um"], abs=0.5)
     assert paused.truth["depth_um"] == pytest.approx(plain.truth["depth_um"], abs=0.6)
     assert paused.truth["attitude_deg"] == pytest.approx(plain.truth["attitude_deg"], abs=0.02)
@@ -37,7 +38,7 @@ def test_twenty_pauses_change_nothing_but_time(seed: int, tmp_path: Path) -> Non
 
 
 def test_pause_during_the_cure_waits_for_its_end(tmp_path: Path) -> None:
-    plain = run_assembly(CellConfig(), 2, tmp_path / "plain.mcap")
+    run_assembly(CellConfig(), 2, tmp_path / "plain.mcap")
     contents = read_log(tmp_path / "plain.mcap")
     cure = next(p for p in contents.payloads("/stage") if p["stage"] == "cure_release" and p["event"] == "start")
     at_s = cure["sim_time_ns"] / 1e9 + 2.0
@@ -54,7 +55,8 @@ def test_pause_during_the_cure_waits_for_its_end(tmp_path: Path) -> None:
 def test_estop_ends_estopped_and_safe(tmp_path: Path) -> None:
     result = run_assembly(CellConfig(), 1, tmp_path / "estop.mcap", faults=["estop@60"])
     assert (result.outcome, result.supervisor, result.reason) == ("aborted", "estopped", "estop")
-    assert result.truth is not None and result.truth["collisions"] == 0
+    assert result.truth is not None
+    assert result.truth["collisions"] == 0
     assert read_log(tmp_path / "estop.mcap").last("/run/summary") is not None
 
 
