@@ -8,7 +8,10 @@ import numpy as np
 from py_trees.common import Status
 
 from behaviors.leaf import CellLeaf
+from devices.protocols import DeviceError
 from perception import focus
+
+LOST_FRAME_RETRIES = 2
 
 CenterFn = Callable[[CellLeaf], float]
 
@@ -40,6 +43,7 @@ class Autofocus(CellLeaf):
         self._z: list[float] = []
         self._scores: list[float] = []
         self._final_z: float | None = None
+        self._lost = 0
         self._next_sample()
 
     def _next_sample(self) -> None:
@@ -59,7 +63,14 @@ class Autofocus(CellLeaf):
             return Status.RUNNING
         if not c1.frame_ready():
             return Status.RUNNING
-        frame = c1.read_frame()
+        try:
+            frame = c1.read_frame()
+        except DeviceError as error:
+            if error.code != "frame_lost" or self._lost >= LOST_FRAME_RETRIES:
+                raise
+            self._lost += 1
+            c1.trigger()  # one lost frame: take the same sample again
+            return Status.RUNNING
         self.ctx.emit_frame("c1", frame.image)
         self._z.append(w1.position()["z"])
         # Every second pixel: the focus curve keeps its peak and the measure costs a tenth.

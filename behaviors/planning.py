@@ -66,7 +66,8 @@ class ComputeDepthTarget(CellLeaf):
     def update(self) -> Status:
         a_point = self.get("depth/a_point")
         floor_z = plane_z_mm(self.get("b/floor_point"), self.get("a/normal"), (a_point[0], a_point[1]))
-        shift_mm = self.get("depth/top_ref_point")[2] - self.get("b/top_ref_point")[2]
+        now, then = self.get("depth/top_ref_point"), self.get("b/top_ref_point")
+        shift_mm = now[2] - plane_z_mm(then, self.get("a/normal"), (now[0], now[1]))
         process = self.ctx.process
         target = floor_z + shift_mm + process.a_thickness_mm + process.glue_gap_um / 1000.0
         self.set("depth/target_z_mm", target)

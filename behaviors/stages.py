@@ -62,6 +62,16 @@ def _top_reference_point(leaf: CellLeaf, attempt: int) -> tuple[float, float]:
     return float(c[0] + TOP_REFERENCE_MM * np.cos(angle)), float(c[1] + TOP_REFERENCE_MM * np.sin(angle))
 
 
+def _same_place_as(key: str) -> PointFn:
+    """The x-y of an earlier LTMI point, on every attempt (a reference must be re-read where it was)."""
+
+    def point(leaf: CellLeaf, attempt: int) -> tuple[float, float]:
+        xyz = leaf.get(key)
+        return float(xyz[0]), float(xyz[1])
+
+    return point
+
+
 def _w1_z(leaf: CellLeaf) -> float:
     return float(leaf.ctx.devices.w1.position()["z"])
 
@@ -197,8 +207,8 @@ def measure_p2_prime(process: ProcessParams) -> Behaviour:
                 float(c[1] + dx * np.sin(angle) + dy * np.cos(angle)))
 
     return StageTimer("p2_measure", Sequence("MeasureP2Prime", memory=True, children=[
-        _ltmi("MeasureBTopRefAgain", _top_reference_point, "depth/top_ref_point", ("b/center_mm",),
-              process.ltmi_retries, process.ltmi_samples_depth),
+        _ltmi("MeasureBTopRefAgain", _same_place_as("b/top_ref_point"), "depth/top_ref_point",
+              ("b/top_ref_point",), process.ltmi_retries, process.ltmi_samples_depth),
         _ltmi("MeasureP2Prime", point, "depth/a_point", ("b/floor_point", "b/center_mm"), process.ltmi_retries,
               process.ltmi_samples_depth),
         ComputeDepthTarget("DepthTarget"),
@@ -209,13 +219,9 @@ def fine_depth(control: ControlParams, process: ProcessParams) -> Behaviour:
     """Stage II, fine depth: controller III (eq 22) on the LTMI height of A, no overshoot into contact."""
     servo = pid_servo("depth", control.depth, "um")
 
-    def same_point(leaf: CellLeaf, attempt: int) -> tuple[float, float]:
-        xy = leaf.get("depth/point_xy")
-        return float(xy[0]), float(xy[1])
-
     period = Sequence("DepthPeriod", memory=True, children=[
         WaitPeriod("DepthTick", servo),
-        _ltmi("ReadDepth", same_point, "depth/a_point", ("depth/point_xy",), process.ltmi_retries,
+        _ltmi("ReadDepth", _same_place_as("depth/point_xy"), "depth/a_point", ("depth/point_xy",), process.ltmi_retries,
               process.ltmi_samples_depth),
         DepthStep("DepthStep", servo)])
     loop = ServoLoop("DepthServo", period, servo)

@@ -54,6 +54,7 @@ class RunResult:
     truth: dict[str, Any] | None = None
     supervisor: str = ""
     failures: list[dict[str, Any]] = field(default_factory=list)
+    final_state: dict[str, Any] = field(default_factory=dict)
 
     def to_json(self) -> dict[str, Any]:
         return {
@@ -62,6 +63,7 @@ class RunResult:
             "wall_time_s": round(self.wall_time_s, 3), "log": self.log, "seed": self.seed,
             "stages": {k: round(v, 3) for k, v in self.stages.items()}, "measured": self.measured,
             "truth": self.truth, "supervisor": self.supervisor, "failures": self.failures,
+            "final_state": self.final_state,
         }
 
 
@@ -305,11 +307,24 @@ class Run:
             self._dump_flight_recorder(failed_leaf or reason)
         truth = self._emit_truth()
         measured = py_trees.blackboard.Blackboard.storage.get("/measured", {})
-        return RunResult(outcome, reason, failed_leaf, self.tick, self.clock.now_ns() / NS_PER_S,
+        result = RunResult(outcome, reason, failed_leaf, self.tick, self.clock.now_ns() / NS_PER_S,
                          time.perf_counter() - wall_start, str(self.out), self.seed, dict(self.stages),
                          dict(measured), truth, supervisor.state,
                          [{"leaf": f.leaf, "reason": f.reason, "t_s": f.t_ns / NS_PER_S}
                           for f in self.ctx.failures])
+        result.final_state = self._final_state()
+        return result
+
+    def _final_state(self) -> dict[str, Any]:
+        """What the devices say at the end (the safe state is checked against this, not against truth)."""
+        devices = self.devices
+        state: dict[str, Any] = {"uv_on": devices.uv.is_on(), "vacuum_on": devices.vacuum.is_on(),
+                                 "part_released": self.ctx.part_released}
+        try:
+            state["stages_moving"] = [name for name in ("w1", "w4", "w5") if getattr(devices, name).is_moving()]
+        except DeviceError as error:
+            state["stages_moving"] = [f"unknown: {error}"]
+        return state
 
     # --- supervision: pause, resume, abort -----------------------------------------------------
 

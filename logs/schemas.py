@@ -206,8 +206,9 @@ RUN_SUMMARY = _record(
         "log": STRING,
         "supervisor": STRING,
         "failures": {"type": "array", "items": OBJECT},
+        "final_state": OBJECT,
     },
-    optional=("log", "supervisor", "failures"),
+    optional=("log", "supervisor", "failures", "final_state"),
 )
 
 _FOXGLOVE_TIME: JsonSchema = {
