@@ -252,7 +252,6 @@ class Run:
         root = assembly_tree(prep, self.config.process, self.config.control, self.calibration)
         tree = py_trees.trees.BehaviourTree(root)
         visits = VisitRecorder()
-        tree.visitors.append(visits)
         tree.setup(context=self.ctx)
         self._emit("/tree/structure", structure(root))
         supervisor = Supervisor(on_change=self._on_transition)
@@ -265,7 +264,11 @@ class Run:
             self.tick += 1
             t0 = time.perf_counter_ns()
             try:
-                tree.tick()
+                # The root ticked directly: BehaviourTree.tick() also walks the whole tree for "full"
+                # visitors every tick, which this runner has none of.
+                visits.initialise()
+                for node in root.tick():
+                    visits.run(node)
             except Exception as error:  # noqa: BLE001 - every fault must end in the safe stop
                 failed_leaf = _faulting_leaf(error)
                 if isinstance(error, DeviceError):
