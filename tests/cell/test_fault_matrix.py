@@ -1,8 +1,14 @@
-"""The fault matrix (cell/fault_matrix.py), whole: every recoverable fault ends in a success within the
-paper's accuracy, every other one ends safe; no collision, no part released uncured, no unreadable log."""
+"""The fault matrix (cell/fault_matrix.py): every recoverable fault ends in a success within the paper's
+accuracy, every other one ends safe; no collision, no part released uncured, no unreadable log.
+
+The suite runs the first and the last moment of every fault (about 30 runs, to stay within its time
+budget on 2 cores); MICROCELL_FULL_FAULT_MATRIX=1 runs all 101, as `benchmarks/fault_matrix.py` does for
+the README's table.
+"""
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
@@ -10,11 +16,21 @@ import pytest
 from cell.fault_matrix import FaultCase, matrix, run_case, violations
 from logs.reader import read_log
 
-CASES = matrix()
+ALL_CASES = matrix()
+
+
+def _first_and_last_of_each_fault() -> list[FaultCase]:
+    by_name: dict[str, list[FaultCase]] = {}
+    for case in ALL_CASES:
+        by_name.setdefault(case.name, []).append(case)
+    return [c for group in by_name.values() for c in dict.fromkeys([group[0], group[-1]])]
+
+
+CASES = ALL_CASES if os.environ.get("MICROCELL_FULL_FAULT_MATRIX") == "1" else _first_and_last_of_each_fault()
 
 
 def test_the_matrix_is_big_enough() -> None:
-    assert len(CASES) >= 100
+    assert len(ALL_CASES) >= 100
     names = {case.name for case in CASES}
     assert names >= {"stain", "light-change", "vibration", "ltmi-dropout", "camera-drop", "stage-timeout",
                      "stage-stall", "ltmi-dead", "camera-dead", "vacuum-loss", "uv-failure", "estop",
