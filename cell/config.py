@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import tomllib
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
@@ -25,6 +25,9 @@ class RunParams(BaseModel):
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 
+    profile: Literal["optimised", "paper"] = Field(
+        default="paper", description="the assembly sequence: the paper's, or the cycle-time optimised one"
+    )
     tick_s: float = Field(default=0.1, gt=0.0, le=1.0)
     max_sim_time_s: float = Field(default=1200.0, gt=0.0)
     faults: tuple[str, ...] = ()
