@@ -27,6 +27,11 @@ class IncrementalPI:
         self.jacobian = np.atleast_2d(np.asarray(self.jacobian, dtype=float))
         self._j_inv = np.linalg.inv(self.jacobian)
 
+    @property
+    def inverse_jacobian(self) -> np.ndarray:
+        """J^-1 (n x n)."""
+        return self._j_inv
+
     def reset(self) -> None:
         """Forget e(k-1): the next step treats e(k-1) = e(k) (no derivative kick)."""
         self._previous = None

@@ -20,6 +20,12 @@ class ServoParams(BaseModel):
     n_settle: int = Field(default=5, ge=1, le=100, description="n_T: consecutive periods inside tolerance")
     max_periods: int = Field(default=80, ge=1, le=10_000)
     max_step: float = Field(gt=0.0, description="largest command step per period (deg or um)")
+    feedforward_above: float | None = Field(
+        default=None, gt=0.0,
+        description="error (servo unit) above which a period steps straight toward the target through the "
+                    "calibrated Jacobian instead of the PI/PID increment (None: the paper's controller only)",
+    )
+    feedforward_gain: float = Field(default=0.9, gt=0.0, le=1.0, description="share of the error one such step takes")
 
 
 def _attitude() -> ServoParams:
@@ -27,7 +33,7 @@ def _attitude() -> ServoParams:
 
 
 def _centre() -> ServoParams:
-    return ServoParams(kp=0.05, ki=0.38, period_s=0.9, tolerance=0.4, max_step=40.0)
+    return ServoParams(kp=0.05, ki=0.38, period_s=0.9, tolerance=0.6, max_step=40.0)
 
 
 def _depth() -> ServoParams:
@@ -74,7 +80,7 @@ class ProcessParams(BaseModel):
     ltmi_retries: int = Field(default=3, ge=1, le=20)
     ltmi_samples_attitude: int = Field(default=1, ge=1, le=50, description="readings averaged at P1..P3")
     ltmi_samples_depth: int = Field(
-        default=3, ge=1, le=50, description="readings averaged on B's floor, at P2' and per depth period"
+        default=5, ge=1, le=50, description="readings averaged on B's floor, at P2' and per depth period"
     )
     servo_retries: int = Field(default=2, ge=1, le=10)
     reacquire_budget: int = Field(default=2, ge=0, le=20, description="re-acquisitions before fallback")

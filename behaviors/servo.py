@@ -151,7 +151,7 @@ class ServoStep(CellLeaf):
         servo.last_error = [float(e) for e in error]
         in_tolerance = float(np.max(np.abs(error))) <= servo.params.tolerance
         servo.settle.update(float(np.max(np.abs(error))))
-        step = np.atleast_1d(servo.controller.step(error))
+        step = self._controller_step(error)
         output: np.ndarray = np.zeros_like(error)
         # Inside tolerance the joints hold still: a step that small is below the stage's repeatability,
         # and every move would add its landing error to the error being settled.
@@ -163,6 +163,18 @@ class ServoStep(CellLeaf):
             "settled_count": servo.settle.count,
         }
         self.ctx.emit("/controller", payload)
+
+    def _controller_step(self, error: np.ndarray) -> np.ndarray:
+        """Delta u of the paper's controller; or, far from the target, a feed-forward step of the
+        calibrated model (coarse-to-fine within the servo), after which the controller starts afresh."""
+        servo, params = self.servo, self.servo.params
+        if params.feedforward_above is not None and float(np.max(np.abs(error))) > params.feedforward_above:
+            controller = servo.controller
+            controller.reset()
+            if isinstance(controller, IncrementalPI):
+                return np.asarray(params.feedforward_gain * (controller.inverse_jacobian @ error))
+            return np.atleast_1d(params.feedforward_gain * error)
+        return np.atleast_1d(servo.controller.step(error))
 
     def update(self) -> Status:
         return Status.RUNNING if self.stage_moving() else Status.SUCCESS

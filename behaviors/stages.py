@@ -37,7 +37,7 @@ Behaviour = py_trees.behaviour.Behaviour
 PROBE_ROTATION_DEG = 20.0  # a retried LTMI point is probed this much further round the same circle
 
 
-def _guide_point(center_key: str, index: int, d_mm: float) -> PointFn:
+def guide_point(center_key: str, index: int, d_mm: float) -> PointFn:
     """Point P_index (1..3) of eqs (1)-(2) around the centre at `center_key`, turned on each retry."""
 
     def point(leaf: CellLeaf, attempt: int) -> tuple[float, float]:
@@ -47,7 +47,7 @@ def _guide_point(center_key: str, index: int, d_mm: float) -> PointFn:
     return point
 
 
-def _ltmi(name: str, point: PointFn, out_key: str, reads: tuple[str, ...], retries: int,
+def ltmi_point(name: str, point: PointFn, out_key: str, reads: tuple[str, ...], retries: int,
           samples: int = 1) -> Behaviour:
     return Retry(f"Retry[{name}]", MeasureLtmiPoint(name, point, out_key, reads=reads, samples=samples), retries)
 
@@ -55,7 +55,7 @@ def _ltmi(name: str, point: PointFn, out_key: str, reads: tuple[str, ...], retri
 TOP_REFERENCE_MM = 2.2  # from B's centre: on B's top surface, outside the counterbore and A's shadow
 
 
-def _top_reference_point(leaf: CellLeaf, attempt: int) -> tuple[float, float]:
+def top_reference_point(leaf: CellLeaf, attempt: int) -> tuple[float, float]:
     """A point on B's top surface that A never covers: the LTMI's height reference across W1 z moves."""
     c = leaf.get("b/center_mm")
     angle = np.deg2rad(90.0 + PROBE_ROTATION_DEG * attempt)
@@ -86,7 +86,7 @@ def measure_a_attitude(prep: Preparation, process: ProcessParams) -> Behaviour:
         MeasureCircle("FindACentre", "top/frame", (0.85 * r_in, 1.15 * r_in), "a/center_px_stage1", "a/center_mm"),
     ]
     for i in (1, 2, 3):
-        children.append(_ltmi(f"MeasureP{i}", _guide_point("a/center_mm", i, process.guide_distance_mm),
+        children.append(ltmi_point(f"MeasureP{i}", guide_point("a/center_mm", i, process.guide_distance_mm),
                               f"a/p{i}", ("a/center_mm",), process.ltmi_retries, process.ltmi_samples_attitude))
     children += [ComputeAttitudeTarget("AttitudeTarget"), ComputeAPlane("APlane")]
     return StageTimer("attitude_measure", Sequence("MeasureA", memory=True, children=children))
@@ -123,10 +123,10 @@ def measure_b(prep: Preparation, process: ProcessParams) -> Behaviour:
         RecordPosition("RememberViewB", "w1", "w1/view_b"),
         GrabFrame("GrabB", "c1", "top/frame"),
         MeasureCircle("FindBCentre", "top/frame", radius, "b/center_px", "b/center_mm"),
-        _ltmi("MeasureBFloor", _guide_point("b/center_mm", 2, process.depth_guide_distance_mm), "b/floor_point",
+        ltmi_point("MeasureBFloor", guide_point("b/center_mm", 2, process.depth_guide_distance_mm), "b/floor_point",
               ("b/center_mm",), process.ltmi_retries, process.ltmi_samples_depth),
         ComputeBFloor("BFloor"),
-        _ltmi("MeasureBTopRef", _top_reference_point, "b/top_ref_point", ("b/center_mm",), process.ltmi_retries,
+        ltmi_point("MeasureBTopRef", top_reference_point, "b/top_ref_point", ("b/center_mm",), process.ltmi_retries,
               process.ltmi_samples_depth),
         MoveStage("BackOverB", "w1", from_blackboard("w1/view_b"), reads=("w1/view_b",)),
         GrabFrame("RegrabB", "c1", "top/frame"),
@@ -207,9 +207,9 @@ def measure_p2_prime(process: ProcessParams) -> Behaviour:
                 float(c[1] + dx * np.sin(angle) + dy * np.cos(angle)))
 
     return StageTimer("p2_measure", Sequence("MeasureP2Prime", memory=True, children=[
-        _ltmi("MeasureBTopRefAgain", _same_place_as("b/top_ref_point"), "depth/top_ref_point",
+        ltmi_point("MeasureBTopRefAgain", _same_place_as("b/top_ref_point"), "depth/top_ref_point",
               ("b/top_ref_point",), process.ltmi_retries, process.ltmi_samples_depth),
-        _ltmi("MeasureP2Prime", point, "depth/a_point", ("b/floor_point", "b/center_mm"), process.ltmi_retries,
+        ltmi_point("MeasureP2Prime", point, "depth/a_point", ("b/floor_point", "b/center_mm"), process.ltmi_retries,
               process.ltmi_samples_depth),
         ComputeDepthTarget("DepthTarget"),
     ]))
@@ -221,8 +221,8 @@ def fine_depth(control: ControlParams, process: ProcessParams) -> Behaviour:
 
     period = Sequence("DepthPeriod", memory=True, children=[
         WaitPeriod("DepthTick", servo),
-        _ltmi("ReadDepth", _same_place_as("depth/point_xy"), "depth/a_point", ("depth/point_xy",), process.ltmi_retries,
-              process.ltmi_samples_depth),
+        ltmi_point("ReadDepth", _same_place_as("depth/point_xy"), "depth/a_point", ("depth/point_xy",),
+                   process.ltmi_retries, process.ltmi_samples_depth),
         DepthStep("DepthStep", servo)])
     loop = ServoLoop("DepthServo", period, servo)
     return StageTimer("fine_depth", Retry("Retry[DepthServo]", loop, process.servo_retries))

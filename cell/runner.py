@@ -55,6 +55,7 @@ class RunResult:
     supervisor: str = ""
     failures: list[dict[str, Any]] = field(default_factory=list)
     final_state: dict[str, Any] = field(default_factory=dict)
+    cycle_time_s: float | None = None  # sim time when A was released and the sucker lifted (no inspection)
 
     def to_json(self) -> dict[str, Any]:
         return {
@@ -64,6 +65,7 @@ class RunResult:
             "stages": {k: round(v, 3) for k, v in self.stages.items()}, "measured": self.measured,
             "truth": self.truth, "supervisor": self.supervisor, "failures": self.failures,
             "final_state": self.final_state,
+            "cycle_time_s": None if self.cycle_time_s is None else round(self.cycle_time_s, 3),
         }
 
 
@@ -131,6 +133,7 @@ class Run:
         # Frames already kept full size, by id; the array is held so that its id cannot be reused.
         self._written_full: collections.OrderedDict[int, np.ndarray] = collections.OrderedDict()
         self._epoch_ns = time.time_ns()
+        self.cycle_time_s: float | None = None
 
     # --- the log --------------------------------------------------------------------------
 
@@ -151,6 +154,8 @@ class Run:
             self.stage_start_ns[name] = now
         elif name in self.stage_start_ns:
             self.stages[name] = self.stages.get(name, 0.0) + (now - self.stage_start_ns.pop(name)) / NS_PER_S
+            if name == "cure_release" and payload.get("status") == "SUCCESS":
+                self.cycle_time_s = now / NS_PER_S
 
     def _emit_frame(self, camera: str, image: np.ndarray, *, full: bool = False, reason: str = "",
                     roi: tuple[int, int, int, int] | None = None) -> None:
@@ -249,7 +254,8 @@ class Run:
         prep = preparation_of(self.sim)
         self.ctx = CellContext(self.devices, self.clock, self.calibration, prep, self.config.process,
                                self.config.control, emit=self._emit, emit_frame=self._emit_frame)
-        root = assembly_tree(prep, self.config.process, self.config.control, self.calibration)
+        root = assembly_tree(prep, self.config.process, self.config.control, self.calibration,
+                             profile=self.config.run.profile)
         tree = py_trees.trees.BehaviourTree(root)
         visits = VisitRecorder()
         tree.setup(context=self.ctx)
@@ -316,6 +322,7 @@ class Run:
                          [{"leaf": f.leaf, "reason": f.reason, "t_s": f.t_ns / NS_PER_S}
                           for f in self.ctx.failures])
         result.final_state = self._final_state()
+        result.cycle_time_s = self.cycle_time_s
         return result
 
     def _final_state(self) -> dict[str, Any]:

@@ -9,15 +9,29 @@ from behaviors import stages
 from behaviors.context import Preparation
 from behaviors.params import ControlParams, ProcessParams
 from behaviors.safety import SafeStop
+from behaviors.stages_optimised import optimised_assembly
 from perception.calibration import CellCalibration
 
 ASSEMBLY = "Assembly"
 SAFE_ABORT = "SafeAbort"
 
 
+PROFILES = ("optimised", "paper")
+
+
 def assembly_tree(prep: Preparation, process: ProcessParams, control: ControlParams,
-                  cal: CellCalibration) -> py_trees.behaviour.Behaviour:
-    """Root: try the assembly; if any part of it fails, stop safely (SafeAbort) and report why."""
+                  cal: CellCalibration, profile: str = "paper") -> py_trees.behaviour.Behaviour:
+    """Root: try the assembly; if any part of it fails, stop safely (SafeAbort) and report why.
+
+    `profile` "paper" is the paper's sequence; "optimised" the cycle-time optimised one
+    (behaviors.stages_optimised).
+    """
+    if profile not in PROFILES:
+        raise ValueError(f"Unknown profile {profile!r}; expected one of {PROFILES}")
+    if profile == "optimised":
+        safe_abort = Sequence(SAFE_ABORT, memory=True, children=[SafeStop("SafeStop")])
+        assembly = Sequence(ASSEMBLY, memory=True, children=optimised_assembly(prep, process, control, cal))
+        return Selector("Root", memory=True, children=[assembly, safe_abort])
     assembly = Sequence(ASSEMBLY, memory=True, children=[
         stages.preparation(),
         Sequence("StageI_Attitude", memory=True, children=[

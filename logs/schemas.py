@@ -207,8 +207,9 @@ RUN_SUMMARY = _record(
         "supervisor": STRING,
         "failures": {"type": "array", "items": OBJECT},
         "final_state": OBJECT,
+        "cycle_time_s": NUMBER_OR_NULL,
     },
-    optional=("log", "supervisor", "failures", "final_state"),
+    optional=("log", "supervisor", "failures", "final_state", "cycle_time_s"),
 )
 
 _FOXGLOVE_TIME: JsonSchema = {

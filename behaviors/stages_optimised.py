@@ -1,0 +1,176 @@
+"""The cycle-time optimised sequence (profile "optimised"): the paper's stages, with its future work done.
+
+Same devices, same speeds, same controllers; what changes is the path and what runs at once:
+- A's attitude is measured with the LTMI straight away, guided by the preparation's nominal centre
+  (+-0.2 mm keeps P1..P3 on A's ring), so the top view never needs to visit A;
+- the attitude servo runs in parallel with W1 travelling to B's LTMI points;
+- B's floor height from the LTMI sets the top-view focus directly (no focus sweep), and B's centre is
+  measured once, where W1 then stays for the fine centring;
+- the servos step straight toward the target through the calibrated Jacobian while far from it
+  (feed-forward), then hand over to the paper's PI/PID for the n_T settle periods;
+- A is centred while hovering 0.25 mm above B (A's x-y is only known to +-0.2 mm), then lowered.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import py_trees
+from py_trees.common import ParallelPolicy, Status
+from py_trees.composites import Parallel, Sequence
+
+from behaviors import stages
+from behaviors.context import Preparation
+from behaviors.geometry import ltmi_w1_target_mm
+from behaviors.imaging import GrabFrame
+from behaviors.leaf import CellLeaf
+from behaviors.measure import ComputeAttitudeTarget, MeasureCircle
+from behaviors.motion import MoveStage
+from behaviors.params import ControlParams, ProcessParams, ServoParams
+from behaviors.planning import ComputeAPlane, ComputeBFloor, RecordPosition
+from behaviors.timing import StageTimer
+from perception.calibration import CellCalibration
+
+Behaviour = py_trees.behaviour.Behaviour
+HOVER_CLEARANCE_MM = 0.25  # A's lower surface above B's top while its x-y is still only nominal
+FEEDFORWARD_TIMES_TOLERANCE = 5.0
+
+
+class SeedBlackboard(CellLeaf):
+    """Write a known value (e.g. the preparation's nominal centre) under `key` for the leaves after."""
+
+    def __init__(self, name: str, key: str, value: Any) -> None:
+        super().__init__(name, writes=(key,))
+        self.key, self.value = key, value
+
+    def update(self) -> Status:
+        self.set(self.key, self.value)
+        return Status.SUCCESS
+
+
+def _feedforward(params: ServoParams) -> ServoParams:
+    return params.model_copy(update={"feedforward_above": FEEDFORWARD_TIMES_TOLERANCE * params.tolerance})
+
+
+CENTRE_HOVER_MAX_STEP_UM = 300.0  # A hovers 0.25 mm above B while centred: a long x-y step cannot touch it
+
+
+def optimised_control(control: ControlParams) -> ControlParams:
+    """The same controllers with the feed-forward step far from the target."""
+    centre = _feedforward(control.centre).model_copy(
+        update={"max_step": max(control.centre.max_step, CENTRE_HOVER_MAX_STEP_UM)})
+    return control.model_copy(update={"attitude": _feedforward(control.attitude), "centre": centre,
+                                      "depth": _feedforward(control.depth)})
+
+
+def measure_a_attitude(prep: Preparation, process: ProcessParams) -> Behaviour:
+    """LTMI on P1..P3 around A's nominal centre; no focus sweep, no top view of A."""
+    children: list[Behaviour] = [SeedBlackboard("NominalACentre", "a/center_mm", prep.a_center_xy_mm)]
+    for i in (1, 2, 3):
+        point = stages.guide_point("a/center_mm", i, process.guide_distance_mm)
+        children.append(stages.ltmi_point(f"MeasureP{i}", point, f"a/p{i}", ("a/center_mm",), process.ltmi_retries,
+                                          process.ltmi_samples_attitude))
+    children += [ComputeAttitudeTarget("AttitudeTarget"), ComputeAPlane("APlane")]
+    return StageTimer("attitude_measure", Sequence("MeasureA", memory=True, children=children))
+
+
+def attitude_while_travelling(prep: Preparation, process: ProcessParams, control: ControlParams,
+                              cal: CellCalibration) -> Behaviour:
+    """Controller I turns B while W1 carries the LTMI to B's floor point (nominal place)."""
+    floor_xy = (prep.b_center_xy_mm[0], prep.b_center_xy_mm[1] + process.depth_guide_distance_mm)
+    w1_xy = ltmi_w1_target_mm(floor_xy, cal)
+    to_b = MoveStage("ToBFloorPoint", "w1", lambda leaf: {"x": w1_xy[0], "y": w1_xy[1], "z": prep.b_floor_z_mm})
+    return Parallel("AttitudeWhileTravelling", policy=ParallelPolicy.SuccessOnAll(), children=[
+        stages.attitude_servo(control, process, cal), to_b])
+
+
+def _focus_on_floor(prep: Preparation) -> Any:
+    def target(leaf: CellLeaf) -> dict[str, float]:
+        # The focal plane is at W1's z: put it on B's floor, whose height the LTMI just gave.
+        return {"x": prep.b_center_xy_mm[0], "y": prep.b_center_xy_mm[1], "z": float(leaf.get("b/floor_center_z_mm"))}
+
+    return target
+
+
+def measure_b(prep: Preparation, process: ProcessParams) -> Behaviour:
+    """LTMI on B's floor and top-surface reference, then the top view over B focused from the LTMI's
+    height: B's centre, measured where W1 stays for the fine centring."""
+    r_hole = process.b_hole_radius_mm
+    return StageTimer("b_measure", Sequence("MeasureB", memory=True, children=[
+        SeedBlackboard("NominalBCentre", "b/center_mm", prep.b_center_xy_mm),
+        stages.ltmi_point("MeasureBFloor", stages.guide_point("b/center_mm", 2, process.depth_guide_distance_mm),
+                          "b/floor_point", ("b/center_mm",), process.ltmi_retries, process.ltmi_samples_depth),
+        ComputeBFloor("BFloor"),
+        stages.ltmi_point("MeasureBTopRef", stages.top_reference_point, "b/top_ref_point", ("b/center_mm",),
+                          process.ltmi_retries, process.ltmi_samples_depth),
+        MoveStage("ViewBInFocus", "w1", _focus_on_floor(prep), reads=("b/floor_center_z_mm",)),
+        RecordPosition("RememberViewB", "w1", "w1/view_b"),
+        GrabFrame("GrabB", "c1", "top/frame"),
+        MeasureCircle("FindBCentre", "top/frame", (0.85 * r_hole, 1.15 * r_hole), "b/center_px", "b/center_mm"),
+    ]))
+
+
+def _a_top_z(process: ProcessParams, clearance_mm: float) -> Any:
+    def z_mm(leaf: CellLeaf) -> float:
+        b_top = leaf.get("b/floor_center_z_mm") + process.b_counterbore_depth_mm
+        return float(b_top + clearance_mm + process.a_thickness_mm)
+
+    return z_mm
+
+
+def coarse_to_hover(process: ProcessParams, cal: CellCalibration) -> Behaviour:
+    """A over B in one x-y-z move (x-y through the calibrated J2) to hover 0.25 mm above B's top: the
+    whole path stays above that height, so x-y and z may move together; the top view refocused on A at
+    the same time by setting W1's z to where A's upper surface will be (no sweep)."""
+    j2_inv = np.linalg.inv(np.asarray(cal.J2))
+    hover_top_z = _a_top_z(process, HOVER_CLEARANCE_MM)
+
+    def target(leaf: CellLeaf) -> dict[str, float]:
+        a, b = np.asarray(leaf.get("a/center_mm")), np.asarray(leaf.get("b/center_mm"))
+        step = j2_inv @ (b - a)  # world motion wanted -> W4 motion, through the calibrated Jacobian
+        current = leaf.ctx.devices.w4.target()
+        dz = hover_top_z(leaf) - leaf.get("a/top_center_z_mm")
+        return {"x": current["x"] + float(step[0]), "y": current["y"] + float(step[1]), "z": current["z"] + dz}
+
+    return StageTimer("coarse", Parallel("CoarseAndFocus", policy=ParallelPolicy.SuccessOnAll(), children=[
+        MoveStage("CoarseXYZ", "w4", target, reads=("a/center_mm", "b/center_mm", "a/top_center_z_mm",
+                                                  "b/floor_center_z_mm")),
+        MoveStage("FocusOnA", "w1", lambda leaf: {"z": hover_top_z(leaf)}, reads=("b/floor_center_z_mm",)),
+    ]))
+
+
+APPROACH_EXTRA_GAP_UM = 8.0  # open-loop approach stops this far above the glue gap; the depth servo does the rest
+
+
+def approach(process: ProcessParams) -> Behaviour:
+    """x-y aligned to a micrometre: lower A from the hover height straight into the counterbore, to the
+    glue gap plus a margin for the open-loop error (z only); the depth servo finishes it."""
+    hover_gap_mm = process.b_counterbore_depth_mm + HOVER_CLEARANCE_MM
+    drop_mm = hover_gap_mm - (process.glue_gap_um + APPROACH_EXTRA_GAP_UM) / 1000.0
+
+    def z_target(leaf: CellLeaf) -> dict[str, float]:
+        return {"z": leaf.ctx.devices.w4.target()["z"] - drop_mm}
+
+    return StageTimer("approach", MoveStage("ApproachZ", "w4", z_target))
+
+
+def to_depth_point(process: ProcessParams) -> Behaviour:
+    """W1 carries the LTMI to B's floor point again; P2' on A and the reference, as in the paper."""
+    return stages.measure_p2_prime(process)
+
+
+def optimised_assembly(prep: Preparation, process: ProcessParams, control: ControlParams,
+                       cal: CellCalibration) -> list[Behaviour]:
+    """The stages of the optimised profile, in order."""
+    fast = optimised_control(control)
+    return [
+        stages.preparation(),
+        Sequence("StageI_Attitude", memory=True, children=[
+            measure_a_attitude(prep, process), attitude_while_travelling(prep, process, fast, cal)]),
+        Sequence("StageII_Alignment", memory=True, children=[
+            measure_b(prep, process), coarse_to_hover(process, cal), stages.fine_centre(fast, process, cal),
+            approach(process), to_depth_point(process), stages.fine_depth(fast, process)]),
+        stages.cure_and_release(process),
+        stages.verify(process),
+    ]
