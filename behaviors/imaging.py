@@ -2,21 +2,33 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
+import numpy as np
 from py_trees.common import Status
 
 from behaviors.leaf import CellLeaf
-from devices.protocols import Camera, DeviceError
+from devices.protocols import Camera, DeviceError, Frame
 
 
 class GrabFrame(CellLeaf):
-    """Expose `camera` once and write the Frame to blackboard `key`. Retries one lost frame itself."""
+    """Expose `camera` and write the Frame to blackboard `key`. Retries a lost frame itself.
 
-    def __init__(self, name: str, camera: str, key: str, *, lost_frame_retries: int = 2) -> None:
+    With `average_frames` > 1 the frame is the pixel mean of that many exposures (noise and the
+    frame-to-frame vibration fall with its square root; each exposure costs a frame time).
+    """
+
+    def __init__(self, name: str, camera: str, key: str, *, lost_frame_retries: int = 2,
+                 average_frames: int = 1) -> None:
         super().__init__(name, writes=(key,))
+        if average_frames < 1:
+            raise ValueError(f"{name}: expected at least one frame to average, got {average_frames}")
         self.camera_name = camera
         self.key = key
         self.lost_frame_retries = lost_frame_retries
+        self.average_frames = average_frames
         self._lost = 0
+        self._frames: list[Frame] = []
 
     @property
     def camera(self) -> Camera:
@@ -26,6 +38,7 @@ class GrabFrame(CellLeaf):
     def initialise(self) -> None:
         super().initialise()
         self._lost = 0
+        self._frames = []
         self.camera.trigger()
 
     def update(self) -> Status:
@@ -40,6 +53,16 @@ class GrabFrame(CellLeaf):
             self.feedback_message = f"frame lost ({self._lost}), retaking"
             self.camera.trigger()
             return Status.RUNNING
-        self.set(self.key, frame)
         self.ctx.emit_frame(self.camera_name, frame.image)
+        self._frames.append(frame)
+        if len(self._frames) < self.average_frames:
+            self.camera.trigger()
+            return Status.RUNNING
+        self.set(self.key, self._combined())
         return Status.SUCCESS
+
+    def _combined(self) -> Frame:
+        if len(self._frames) == 1:
+            return self._frames[0]
+        mean = np.mean([f.image for f in self._frames], axis=0)
+        return replace(self._frames[-1], image=np.clip(np.rint(mean), 0, 255).astype(np.uint8))

@@ -172,7 +172,8 @@ def refocus(process: ProcessParams) -> Behaviour:
     ]))
 
 
-def fine_centre(control: ControlParams, process: ProcessParams, cal: CellCalibration) -> Behaviour:
+def fine_centre(control: ControlParams, process: ProcessParams, cal: CellCalibration,
+                average_frames: int = 1) -> Behaviour:
     """Stage II, fine centre: controller II (eq 21) on the top-view error of A's inner circle against B's.
 
     A's centre: template match; if untrusted, re-acquire (refocus, retake, rematch) within a budget; then
@@ -189,7 +190,7 @@ def fine_centre(control: ControlParams, process: ProcessParams, cal: CellCalibra
     measure = Selector("MeasureACentre", memory=True, children=[MatchACentre("MatchA"), reacquire,
                                                                  FitACentre("FitACentre")])
     period = Sequence("CentrePeriod", memory=True, children=[
-        WaitPeriod("CentreTick", servo), GrabFrame("GrabAB", "c1", "top/frame"), measure,
+        WaitPeriod("CentreTick", servo), GrabFrame("GrabAB", "c1", "top/frame", average_frames=average_frames), measure,
         CentreStep("CentreStep", servo)])
     loop = ServoLoop("CentreServo", period, servo)
     return StageTimer("fine_centre", Retry("Retry[CentreServo]", loop, process.servo_retries))

@@ -34,7 +34,8 @@ from perception.calibration import CellCalibration
 
 Behaviour = py_trees.behaviour.Behaviour
 HOVER_CLEARANCE_MM = 0.25  # A's lower surface above B's top while its x-y is still only nominal
-FEEDFORWARD_TIMES_TOLERANCE = 5.0
+CENTRE_FRAMES = 2  # frames averaged per centre period: vibration and noise are what make it re-settle
+FEEDFORWARD_TIMES_TOLERANCE = 2.0  # feed-forward while the error exceeds this many tolerances
 
 
 class SeedBlackboard(CellLeaf):
@@ -49,8 +50,9 @@ class SeedBlackboard(CellLeaf):
         return Status.SUCCESS
 
 
-def _feedforward(params: ServoParams) -> ServoParams:
-    return params.model_copy(update={"feedforward_above": FEEDFORWARD_TIMES_TOLERANCE * params.tolerance})
+def _feedforward(params: ServoParams, gain: float) -> ServoParams:
+    return params.model_copy(update={"feedforward_above": FEEDFORWARD_TIMES_TOLERANCE * params.tolerance,
+                                     "feedforward_gain": gain})
 
 
 CENTRE_HOVER_MAX_STEP_UM = 300.0  # A hovers 0.25 mm above B while centred: a long x-y step cannot touch it
@@ -58,15 +60,34 @@ CENTRE_HOVER_MAX_STEP_UM = 300.0  # A hovers 0.25 mm above B while centred: a lo
 
 def optimised_control(control: ControlParams) -> ControlParams:
     """The same controllers with the feed-forward step far from the target."""
-    centre = _feedforward(control.centre).model_copy(
+    # Full steps where a step cannot touch anything (B's rotation, A hovering); the depth step keeps a
+    # margin short of the target (and DepthStep's minimum-gap clamp still holds).
+    centre = _feedforward(control.centre, 1.0).model_copy(
         update={"max_step": max(control.centre.max_step, CENTRE_HOVER_MAX_STEP_UM)})
-    return control.model_copy(update={"attitude": _feedforward(control.attitude), "centre": centre,
-                                      "depth": _feedforward(control.depth)})
+    return control.model_copy(update={"attitude": _feedforward(control.attitude, 1.0), "centre": centre,
+                                      "depth": _feedforward(control.depth, 0.95)})
 
 
-def measure_a_attitude(prep: Preparation, process: ProcessParams) -> Behaviour:
-    """LTMI on P1..P3 around A's nominal centre; no focus sweep, no top view of A."""
-    children: list[Behaviour] = [SeedBlackboard("NominalACentre", "a/center_mm", prep.a_center_xy_mm)]
+def measure_a_attitude(prep: Preparation, process: ProcessParams, cal: CellCalibration) -> Behaviour:
+    """LTMI on P1..P3 around A's nominal centre; no focus sweep, no top view of A. W1 and W4 meet
+    half-way (the LTMI is 12 mm from the top view's axis): both stages travel at once, in half the time."""
+    offset = np.asarray(cal.ltmi_offset_mm)
+    a_move = offset / 2.0  # world x-y motion of A toward the laser spot; W1 takes the other half
+    w4_step = np.linalg.inv(np.asarray(cal.J2)) @ a_move
+    a_centre = (prep.a_center_xy_mm[0] + float(a_move[0]), prep.a_center_xy_mm[1] + float(a_move[1]))
+
+    def w4_target(leaf: CellLeaf) -> dict[str, float]:
+        current = leaf.ctx.devices.w4.target()
+        return {"x": current["x"] + float(w4_step[0]), "y": current["y"] + float(w4_step[1])}
+
+    first_point = ltmi_w1_target_mm((a_centre[0] - process.guide_distance_mm, a_centre[1]), cal)
+    children: list[Behaviour] = [
+        Parallel("MeetHalfWay", policy=ParallelPolicy.SuccessOnAll(), children=[
+            MoveStage("MoveATowardLtmi", "w4", w4_target),
+            MoveStage("MoveLtmiTowardA", "w1", lambda leaf: {"x": first_point[0], "y": first_point[1]}),
+        ]),
+        SeedBlackboard("NominalACentre", "a/center_mm", a_centre),
+    ]
     for i in (1, 2, 3):
         point = stages.guide_point("a/center_mm", i, process.guide_distance_mm)
         children.append(stages.ltmi_point(f"MeasureP{i}", point, f"a/p{i}", ("a/center_mm",), process.ltmi_retries,
@@ -167,9 +188,10 @@ def optimised_assembly(prep: Preparation, process: ProcessParams, control: Contr
     return [
         stages.preparation(),
         Sequence("StageI_Attitude", memory=True, children=[
-            measure_a_attitude(prep, process), attitude_while_travelling(prep, process, fast, cal)]),
+            measure_a_attitude(prep, process, cal), attitude_while_travelling(prep, process, fast, cal)]),
         Sequence("StageII_Alignment", memory=True, children=[
-            measure_b(prep, process), coarse_to_hover(process, cal), stages.fine_centre(fast, process, cal),
+            measure_b(prep, process), coarse_to_hover(process, cal),
+            stages.fine_centre(fast, process, cal, average_frames=CENTRE_FRAMES),
             approach(process), to_depth_point(process), stages.fine_depth(fast, process)]),
         stages.cure_and_release(process),
         stages.verify(process),

@@ -26,7 +26,7 @@ class RunParams(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
     profile: Literal["optimised", "paper"] = Field(
-        default="paper", description="the assembly sequence: the paper's, or the cycle-time optimised one"
+        default="optimised", description="the assembly sequence: the paper's, or the cycle-time optimised one"
     )
     tick_s: float = Field(default=0.1, gt=0.0, le=1.0)
     max_sim_time_s: float = Field(default=1200.0, gt=0.0)

@@ -52,9 +52,10 @@ def test_log_has_one_tick_message_per_tick_and_replay_agrees(runs: dict[str, tup
     assert (analysis["outcome"], analysis["ticks"], analysis["failed_leaf"]) == (
         result.outcome, result.ticks, result.failed_leaf)
     stages = analysis["stages"]
-    for stage in ("attitude_measure", "attitude_servo", "b_measure", "coarse", "refocus", "fine_centre",
-                  "p2_measure", "fine_depth", "cure_release"):
-        assert stages[stage] == pytest.approx(result.stages[stage], abs=0.2)
+    assert set(result.stages) >= {"attitude_measure", "attitude_servo", "b_measure", "coarse", "fine_centre",
+                                  "p2_measure", "fine_depth", "cure_release"}
+    for stage, seconds in result.stages.items():
+        assert stages[stage] == pytest.approx(seconds, abs=0.2)
     controllers = {p["controller"] for p in contents.payloads("/controller")}
     assert controllers == {"attitude", "centre", "depth"}
     assert contents.metadata["microcell"]["seed"] == "2"

@@ -70,7 +70,7 @@ def test_rerun_reproduces_the_trace_and_reports_a_divergence(tmp_path: Path,
     assert main(["rerun", str(log), "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["identical"] is True
     changed = tmp_path / "changed.toml"
-    changed.write_text("[control.centre]\nkp = 0.2\nki = 0.5\nperiod_s = 0.9\ntolerance = 0.4\nmax_step = 40.0\n")
+    changed.write_text("[process]\nglue_gap_um = 12.0\n")
     assert main(["rerun", str(log), "--config", str(changed), "--json"]) == 1
     report = json.loads(capsys.readouterr().out)
     assert report["identical"] is False
