@@ -10,9 +10,11 @@ import tomllib
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from behaviors.params import ControlParams, ProcessParams
+from devices.drivers.compose import check_driver_names, parse_devices_config
+from devices.drivers.registry import known_driver_names
 from devices.sim import SimConfig
 
 
@@ -44,6 +46,16 @@ class CellConfig(BaseModel):
     process: ProcessParams = Field(default_factory=ProcessParams)
     control: ControlParams = Field(default_factory=ControlParams)
     sim: SimConfig = Field(default_factory=SimConfig)
+    devices: dict[str, Any] = Field(
+        default_factory=lambda: {"driver": "sim"},
+        description="drivers by name (entry-point group microcell.drivers); see docs/drivers.md",
+    )
+
+    @field_validator("devices")
+    @classmethod
+    def _check_devices(cls, value: dict[str, Any]) -> dict[str, Any]:
+        check_driver_names(parse_devices_config(value), known_driver_names())  # DriverError is a ValueError
+        return value
 
 
 def _describe(error: ValidationError) -> str:

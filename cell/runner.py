@@ -19,12 +19,15 @@ from behaviors.context import CellContext, FailureRecord
 from behaviors.leaf import CellLeaf
 from behaviors.safety import start_lift, stop_all
 from cell.calibration_store import load_calibration
-from cell.config import CellConfig
+from cell.config import CellConfig, ConfigError
 from cell.preparation import preparation_of
 from cell.supervisor import Supervisor, Transition
 from cell.ticklog import VisitRecorder, handlers_of, reason_of, structure
 from cell.tree import ASSEMBLY, SAFE_ABORT, assembly_tree
 from devices.clock import NS_PER_S, SimClock, WallClock
+from devices.drivers.compose import build_devices, close_devices, parse_devices_config
+from devices.drivers.registry import DriverError
+from devices.drivers.sim import SIM_EXTRA
 from devices.protocols import DeviceError
 from devices.sim import SimCell
 from logs.recorder import Recorder
@@ -123,7 +126,18 @@ class Run:
         self._resume_requested = False
         self._abort_requested: str | None = None
         self.clock = WallClock() if realtime else SimClock()
-        self.sim = SimCell(config.sim, seed, self.clock, faults=self.faults)
+        try:
+            self.devices = build_devices(parse_devices_config(config.devices), self.clock,
+                                         run_options={"seed": seed, "faults": list(self.faults),
+                                                      "sim_config": config.sim})
+        except DriverError as error:
+            raise ConfigError(str(error)) from None
+        sim = self.devices.extras.get(SIM_EXTRA)
+        if not isinstance(sim, SimCell):
+            close_devices(self.devices)
+            raise ConfigError("devices.driver: this runner needs the simulated cell ('sim') for the preparation "
+                              "and the truth; a cell-level hardware driver is not supported yet")
+        self.sim = sim
         self.tick = 0
         self.stage_start_ns: dict[str, int] = {}
         self.stages: dict[str, float] = {}
@@ -242,15 +256,18 @@ class Run:
         py_trees.blackboard.Blackboard.clear()
         wall_start = time.perf_counter()
         self.out.parent.mkdir(parents=True, exist_ok=True)
-        with Recorder(self.out) as rec:
-            self.rec = rec
-            result = self._execute(wall_start)
-            rec.write("/run/summary", result.to_json(), self._log_time())
+        try:
+            with Recorder(self.out) as rec:
+                self.rec = rec
+                result = self._execute(wall_start)
+                rec.write("/run/summary", result.to_json(), self._log_time())
+        finally:
+            for problem in close_devices(self.devices):
+                log.warning("closing devices: %s", problem)
         return result
 
     def _execute(self, wall_start: float) -> RunResult:
         self._write_metadata()
-        self.devices = self.sim.devices
         prep = preparation_of(self.sim)
         self.ctx = CellContext(self.devices, self.clock, self.calibration, prep, self.config.process,
                                self.config.control, emit=self._emit, emit_frame=self._emit_frame)
