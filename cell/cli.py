@@ -203,6 +203,68 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _cmd_campaign(args: argparse.Namespace) -> int:
+    from cell.campaign import (
+        CampaignError,
+        campaign_summary,
+        import_distributed,
+        parse_sweep,
+        plan_campaign,
+        run_campaign,
+    )
+    from cell.campaign_report import TrialLog, print_summary, progress_bar, write_outputs
+    from cell.config import with_overrides
+    from devices.sim.faults import parse_fault
+
+    try:
+        if args.trials < 1:
+            raise CampaignError(f"--trials must be at least 1, got {args.trials}")
+        if args.workers is not None and args.workers < 1:
+            raise CampaignError(f"--workers must be at least 1, got {args.workers}")
+        faults = [spec for spec in args.fault if parse_fault(spec)]
+        sweeps = [parse_sweep(text) for text in args.sweep]
+        config = load_config(args.config)
+        if args.profile is not None:
+            config = with_overrides(config, {"run.profile": args.profile})
+        out = Path(args.out) if args.out else Path("runs") / f"campaign-{args.seed}"
+        specs = plan_campaign(config, args.seed, args.trials, out, sweeps=sweeps, faults=faults)
+        if args.engine == "dask":
+            import_distributed()
+    except ConfigError:
+        raise
+    except (CampaignError, ValueError) as error:  # a bad fault spec is a ValueError
+        raise UsageError(str(error)) from None
+    trial_log = TrialLog(out / "trials.jsonl")
+    try:
+        if args.json:
+            run = run_campaign(specs, engine=args.engine, workers=args.workers, on_result=trial_log,
+                               scheduler=args.scheduler)
+        else:
+            with progress_bar(len(specs)) as advance:
+                def on_result(result: dict[str, Any]) -> None:
+                    trial_log(result)
+                    advance(result)
+
+                run = run_campaign(specs, engine=args.engine, workers=args.workers, on_result=on_result,
+                                   scheduler=args.scheduler)
+    finally:
+        trial_log.close()
+    summary = campaign_summary(run, seed=args.seed, out=out, sweeps=sweeps, profile=config.run.profile)
+    summary = write_outputs(summary, run.results, out)
+    if args.json:
+        _print_json(summary)
+    else:
+        from rich.console import Console
+
+        console = Console()
+        print_summary(summary, console)
+        console.print(f"written to {out}/summary.json, summary.md, trials.jsonl and plots/")
+    if run.interrupted:
+        sys.stderr.write("cell: campaign interrupted; the summary covers the trials that finished\n")
+        return EXIT_FAILED
+    return EXIT_OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="cell", description="microcell: micro-assembly cell controller")
     parser.add_argument("-v", "--verbose", action="store_true", help="log progress to stderr")
@@ -241,6 +303,24 @@ def build_parser() -> argparse.ArgumentParser:
     rerun.add_argument("--out", help="keep the re-simulated log here")
     rerun.add_argument("--json", action="store_true")
     rerun.set_defaults(func=_cmd_rerun)
+
+    campaign = sub.add_parser("campaign", help="many trials: success rate, accuracy and cycle time")
+    campaign.add_argument("--trials", type=int, default=60, help="trials per sweep point (default 60, as the paper)")
+    campaign.add_argument("--seed", type=int, default=1, help="campaign seed; the trial seeds derive from it")
+    campaign.add_argument("--workers", type=int, help="worker processes (default: min(cores, trials))")
+    campaign.add_argument("--profile", help="run.profile of every trial (paper | optimised)")
+    campaign.add_argument("--config", help="TOML config file")
+    campaign.add_argument("--out", help="folder for the logs and the summary (default runs/campaign-<S>/)")
+    campaign.add_argument("--fault", action="append", default=[], metavar="SPEC",
+                          help="inject a fault in every trial (as cell run --fault)")
+    campaign.add_argument("--sweep", action="append", default=[], metavar="KEY=V1,V2,...",
+                          help="sweep a config value (dotted key, TOML values); several --sweep make a grid")
+    campaign.add_argument("--engine", choices=("local", "dask"), default="local",
+                          help="local process pool (default) or Dask (needs dask[distributed])")
+    campaign.add_argument("--scheduler", metavar="ADDRESS",
+                          help="with --engine dask: an existing scheduler (default: a local cluster)")
+    campaign.add_argument("--json", action="store_true", help="print the summary as one JSON object, no progress")
+    campaign.set_defaults(func=_cmd_campaign)
 
     tree = sub.add_parser("tree", help="print the assembly tree")
     tree.add_argument("--format", choices=("text", "dot"), default="text")
