@@ -3,8 +3,11 @@
 Pipeline: coarse gradient voting on a downsampled image (`circle_coarse`), then at full resolution
 subpixel edge candidates along rays from the coarse centre (`radial_edges`), a RANSAC choice among them
 (so a stain's edge or a neighbouring rim is rejected, not averaged in), a geometric fit with iterative
-trimming, and a second, narrower pass from the refined centre. All coordinates are full-image px,
-(u, v) = (column, row), (0, 0) the centre of the top-left pixel.
+trimming, and a second, narrower pass from the refined centre. Last, where a second edge runs within
+~20 px on the circle's dark side (A over B: B's hole rim inside A's hole, B's counterbore rim outside
+A's outer rim), the edge points merge with it and are pulled toward it; `circle_refine` then fits an
+intensity model of the bright part occluding the other edge and the circle comes from that. All
+coordinates are full-image px, (u, v) = (column, row), (0, 0) the centre of the top-left pixel.
 """
 
 from __future__ import annotations
@@ -17,11 +20,13 @@ import numpy as np
 
 from perception.circle_coarse import coarse_circles
 from perception.circle_fit import circle_residuals, circles_through_triples, fit_circle_geometric
+from perception.circle_refine import FIT_RAYS, TwoEdgeFit, fit_two_edges
 from perception.errors import PerceptionError
 from perception.image_input import Roi, as_float_image, crop
 from perception.radial_edges import DERIVATIVE_SIGMA_PX, RayEdges, edge_width_px, ray_edge_candidates
 
 Polarity = Literal["any", "dark_inside", "bright_inside"]
+EdgeModel = Literal["auto", "single"]
 _POLARITY = {"any": 0, "dark_inside": 1, "bright_inside": -1}
 
 # RANSAC: a candidate within this distance of a hypothesis supports it, px. Wide enough for the coarse
@@ -45,8 +50,12 @@ class CircleFit:
     """A measured circle.
 
     center_px: (u, v) in full-image px. radius_px: px. rms_px: RMS radial residual of the inlier edge
-    points, px. inlier_share: inlier rays / all rays cast (0..1; stains, a neighbouring rim or the image
-    border lower it). n_points: inlier edge points used in the fit.
+    points about the circle they fit, px. inlier_share: inlier rays / all rays cast (0..1; stains, a
+    neighbouring rim or the image border lower it). n_points: inlier edge points used in the fit.
+    model: "edge_peaks" (the circle through the edge points) or "occluding_edge" (a second edge ran
+    close on the circle's dark side, and the circle comes from `circle_refine`'s intensity model of the
+    bright part's edge in front of it; inlier_share is then the larger of the edge points' and the
+    share of rays the model explains, rms_px and n_points stay those of the edge points).
     """
 
     center_px: tuple[float, float]
@@ -54,6 +63,7 @@ class CircleFit:
     rms_px: float
     inlier_share: float
     n_points: int
+    model: str = "edge_peaks"
 
 
 def _ransac(edges: RayEdges, r_lo: float, r_hi: float, rng: np.random.Generator) -> tuple[float, float, float]:
@@ -138,6 +148,18 @@ def _matched_sigma_px(edges: RayEdges, inliers: np.ndarray, radius_px: float, us
     return float(np.clip(blur, _MIN_SIGMA_PX, _MAX_SIGMA_PX))
 
 
+def _second_edge(
+    img: np.ndarray, edges: RayEdges, inliers: np.ndarray, circle: tuple[float, float, float], sigma_px: float
+) -> TwoEdgeFit | None:
+    """The occluding-edge refinement of `circle_refine` when a second edge runs close on the dark side.
+
+    Stained rays are found and left out by `circle_refine` itself.
+    """
+    width = edge_width_px(edges, edges.ray[inliers], circle[2])
+    blur = math.sqrt(max(width**2 - sigma_px**2, 0.0)) if width is not None else 1.0
+    return fit_two_edges(img, circle, edges.polarity, blur)
+
+
 def measure_circle(
     image: np.ndarray,
     radius_px_range: tuple[float, float],
@@ -146,6 +168,7 @@ def measure_circle(
     polarity: Polarity = "any",
     n_rays: int = 360,
     min_inlier_share: float = 0.25,
+    edge_model: EdgeModel = "auto",
 ) -> CircleFit:
     """Measure the circle whose radius lies in ``radius_px_range`` (px): centre and radius in px.
 
@@ -154,12 +177,19 @@ def measure_circle(
     (A's outer rim, B's counterbore floor against the top surface) or "any". Raises PerceptionError with
     reason "no_circle" when no circle of that radius is found, "radius_out_of_range" when the fitted
     radius leaves the range, "too_few_inliers" when less than ``min_inlier_share`` of the rays agree.
+
+    ``edge_model`` "auto": when a second edge runs within ~20 px on the circle's dark side (B's hole rim
+    or counterbore seen past A's rims), the circle is the bright part's edge as it occludes the other,
+    from an intensity model of both (`circle_refine`; result ``model`` "occluding_edge"); otherwise, and
+    always with "single", the circle through the subpixel edge points.
     """
     r_lo, r_hi = (float(r) for r in radius_px_range)
     if not 0.0 < r_lo <= r_hi:
         raise ValueError(f"radius_px_range must be (lo, hi) with 0 < lo <= hi, got {radius_px_range}")
     if polarity not in _POLARITY:
         raise ValueError(f"polarity must be one of {sorted(_POLARITY)}, got {polarity!r}")
+    if edge_model not in ("auto", "single"):
+        raise ValueError(f"edge_model must be 'auto' or 'single', got {edge_model!r}")
     if n_rays < 16:
         raise ValueError(f"n_rays must be at least 16, got {n_rays}")
     full = as_float_image(image)
@@ -179,10 +209,17 @@ def measure_circle(
     # Pass 2 starts from pass 1's circle: the choice among candidates is made, only the measuring is redone.
     circle, inliers, edges = _measure_pass(img, (circle[0], circle[1]), window2, n_rays, pol, sigma2, rng, circle)
     inlier_res = circle_residuals(edges.points_px[inliers], circle)
+    model = "edge_peaks"
+    share = inlier_res.size / n_rays
+    if edge_model == "auto":
+        two = _second_edge(img, edges, inliers, circle, sigma2)
+        if two is not None:
+            circle, model = (two.center_px[0], two.center_px[1], two.radius_px), "occluding_edge"
+            # The rays the model explains: where the edge points followed the second edge, they count too.
+            share = max(share, two.n_rays / FIT_RAYS)
     cu, cv, radius = circle
     if not r_lo <= radius <= r_hi:
         raise PerceptionError("radius_out_of_range", f"fitted radius {radius:.2f} px outside {r_lo:.1f}-{r_hi:.1f} px")
-    share = inlier_res.size / n_rays
     if share < min_inlier_share:
         raise PerceptionError("too_few_inliers", f"only {share:.0%} of the rays agree (need {min_inlier_share:.0%})")
     return CircleFit(
@@ -191,4 +228,5 @@ def measure_circle(
         rms_px=math.sqrt(float(np.mean(inlier_res**2))),
         inlier_share=share,
         n_points=int(inlier_res.size),
+        model=model,
     )

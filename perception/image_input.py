@@ -18,7 +18,7 @@ def as_float_image(image: np.ndarray) -> np.ndarray:
     if not (np.issubdtype(arr.dtype, np.integer) or np.issubdtype(arr.dtype, np.floating)):
         raise ValueError(f"image must be integer or float, got dtype {arr.dtype}")
     out = np.ascontiguousarray(arr, dtype=np.float32)
-    if not np.all(np.isfinite(out)):
+    if np.issubdtype(arr.dtype, np.floating) and not np.all(np.isfinite(out)):
         raise ValueError("image contains NaN or infinite values")
     return out
 

@@ -78,11 +78,20 @@ def edge_width_px(edges: RayEdges, rays: np.ndarray, radius_px: float) -> float 
     return float(np.sqrt(-0.5 / slope)) if slope < 0 else None
 
 
-def _profiles(
-    img: np.ndarray, center: tuple[float, float], radii: np.ndarray, n_rays: int, r_edge_px: float
+def ray_profiles(
+    img: np.ndarray,
+    center: tuple[float, float],
+    radii: np.ndarray,
+    n_rays: int,
+    r_edge_px: float,
+    max_per_ray: int | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Ray-averaged intensity profiles (n_rays, len(radii)); a ray leaving the image is all NaN."""
+    """Ray-averaged intensity profiles (n_rays, len(radii)) and the rays' angles (rad); a ray leaving the
+    image is all NaN. Each ray averages sub-rays about `SUB_RAY_SPACING_PX` apart at ``r_edge_px`` (at
+    most ``max_per_ray`` of them)."""
     per_ray = max(1, min(MAX_SUB_RAYS, math.ceil(2.0 * math.pi * r_edge_px / SUB_RAY_SPACING_PX)) // n_rays)
+    if max_per_ray is not None:
+        per_ray = max(1, min(per_ray, max_per_ray))
     n_sub = per_ray * n_rays
     theta = (np.arange(n_sub) + 0.5) * (2.0 * math.pi / n_sub)
     map_u = (center[0] + np.cos(theta)[:, None] * radii[None, :]).astype(np.float32)
@@ -114,7 +123,7 @@ def ray_edge_candidates(
     pad = 4.0 * derivative_sigma_px + 1.0
     lo = max(r_lo_px - pad, 0.5)
     radii = np.arange(lo, r_hi_px + pad + RAY_STEP_PX / 2, RAY_STEP_PX)
-    prof, angles = _profiles(img, center, radii, n_rays, 0.5 * (r_lo_px + r_hi_px))
+    prof, angles = ray_profiles(img, center, radii, n_rays, 0.5 * (r_lo_px + r_hi_px))
     valid = ~np.isnan(prof).any(axis=1)
     if not valid.any():
         return RayEdges(np.zeros((0, 2)), np.zeros(0, int), np.zeros(0), angles, prof, radii, n_rays, 0)
@@ -130,7 +139,7 @@ def ray_edge_candidates(
     hs[~valid] = 0.0
     # Noise of the derivative: its spread across rays at a fixed radius. Rays agree on the edge radius
     # (to the centre's error), so unlike the spread along a ray this is not inflated by the edge itself.
-    gv = g[valid]
+    gv = g[valid][:, ::4]  # every 4th radius (2 px apart) is plenty for a robust spread, and 4x cheaper
     noise = 1.4826 * float(np.median(np.abs(gv - np.median(gv, axis=0)))) + 1e-6
     core = hs[:, 1:-1]
     is_peak = (core > hs[:, :-2]) & (core >= hs[:, 2:]) & in_window[1:-1][None, :]

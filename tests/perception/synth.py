@@ -229,12 +229,16 @@ def random_stains(
 
     ``"few"``: 1-3 blobs of 20-100 um uniform over A's ring (the random stains of some trials);
     ``"rim"``: the stain fault, 3-6 blobs of 60-150 um centred within +-40 um of A's inner rim;
-    ``"far"``: 1-3 blobs of 20-60 um at least 60 um (edge to edge) away from both rims; ``"none"``.
+    ``"far"``: 1-3 blobs of 20-60 um at least 60 um (edge to edge) away from both rims;
+    ``"edge"``: large blobs (60-200 um) centred within +-10 um of A's inner rim, added while they cover
+    at most 20 % of its circumference (the "stain on up to 20 % of the edge" case); ``"none"``.
     Level 40-60, soft edge a quarter of the radius.
     """
     if kind == "none":
         return ()
     um = 1.0 / TOP_UM_PER_PX
+    if kind == "edge":
+        return _edge_stains(rng, a_center_px, a_inner_px, 0.2)
     if kind == "rim":
         count, d_range, r_range = (
             int(rng.integers(3, 7)),
@@ -262,6 +266,36 @@ def random_stains(
                 diameter_px=float(diameter),
                 level=float(rng.uniform(40.0, 60.0)),
                 # The simulator ramps the edge over a quarter of the radius; as a Gaussian sigma: / 4.26.
+                softness_px=float(0.25 * diameter / 2.0 / 4.26),
+            )
+        )
+    return tuple(stains)
+
+
+def _edge_stains(
+    rng: np.random.Generator, a_center_px: tuple[float, float], a_inner_px: float, max_share: float
+) -> tuple[Stain, ...]:
+    """Big stains straddling A's inner rim, covering at most ``max_share`` of its circumference."""
+    um = 1.0 / TOP_UM_PER_PX
+    covered = np.zeros(720, bool)  # half-degree bins of the rim
+    stains: list[Stain] = []
+    for _ in range(int(rng.integers(1, 5))):
+        diameter = rng.uniform(60.0, 200.0) * um
+        r = a_inner_px + rng.uniform(-10.0, 10.0) * um
+        theta = rng.uniform(0.0, 2.0 * math.pi)
+        # The rim's arc under the blob (and its soft edge): half-angle from the chord it cuts.
+        half = math.asin(min(1.0, 0.55 * diameter / a_inner_px))
+        bins = np.arange(int((theta - half) / math.pi * 360), int((theta + half) / math.pi * 360) + 1) % 720
+        trial = covered.copy()
+        trial[bins] = True
+        if trial.mean() > max_share:
+            break
+        covered = trial
+        stains.append(
+            Stain(
+                center_px=(a_center_px[0] + r * math.cos(theta), a_center_px[1] + r * math.sin(theta)),
+                diameter_px=float(diameter),
+                level=float(rng.uniform(40.0, 60.0)),
                 softness_px=float(0.25 * diameter / 2.0 / 4.26),
             )
         )

@@ -11,6 +11,7 @@ import pytest
 
 from perception.circles import CircleFit, measure_circle
 from perception.errors import PerceptionError
+from tests.perception.sim_frames import sim_top_frame
 from tests.perception.synth import (
     A_INNER_PX,
     A_OUTER_PX,
@@ -30,6 +31,11 @@ CASES = {
     "B hole": ("B", "none", "b", (130.0, 160.0), "dark_inside"),
     "B counterbore": ("B", "none", "b", (420.0, 450.0), "bright_inside"),
     "B hole, polarity any": ("B", "none", "b", (128.6, 157.1), "any"),
+    # A over B: B's hole rim inside A's hole and B's counterbore rim outside A's outer rim run within a
+    # few px of A's rims, which the occluding-edge model separates from A's.
+    "A-in-B inner": ("A_in_B", "none", "a", (128.6, 157.1), "any"),
+    "A-in-B outer": ("A_in_B", "none", "a", (415.0, 432.0), "any"),
+    "A-in-B inner, stain fault": ("A_in_B", "rim", "a", (128.6, 157.1), "any"),
 }
 IMAGES_PER_CASE = 5
 
@@ -52,7 +58,7 @@ def test_centre_error_below_0_05_px(name: str) -> None:
         assert radius_range[0] <= fit.radius_px <= radius_range[1]
         assert fit.inlier_share > 0.6
         assert fit.rms_px < 1.0
-    assert max(errors) < 0.05, errors
+    assert max(errors) < (0.08 if kind == "A_in_B" else 0.05), errors
 
 
 def test_radius_is_accurate() -> None:
@@ -112,18 +118,66 @@ def test_circle_of_other_radius_is_not_returned() -> None:
     assert info.value.reason in {"no_circle", "too_few_inliers", "radius_out_of_range"}
 
 
-def test_a_over_b_bias_stays_below_half_the_offset() -> None:
-    # A known limit: where B's hole rim runs within ~2 blur sigmas inside A's inner rim the two edges merge
-    # and the gradient peak is pulled toward B. The pull is a fraction of the offset, so a servo on it
-    # still converges to zero offset.
+def test_a_over_b_uses_the_occluding_edge_model() -> None:
+    # The edge points alone are pulled toward B's rims (by up to ~0.6 px); the model is not.
     rng = np.random.default_rng(8)
-    for _ in range(3):
+    for _ in range(4):
         scene = random_top_scene(rng, "A_in_B")
         assert scene.a_center_px is not None
-        assert scene.b_center_px is not None
-        offset = math.dist(scene.a_center_px, scene.b_center_px)
-        fit = measure_circle(render_top(scene, rng), (130, 160), polarity="dark_inside")
-        assert _error_px(fit, scene.a_center_px) < 0.5 * offset + 0.1
+        image = render_top(scene, rng)
+        fit = measure_circle(image, (128.6, 157.1))
+        assert fit.model == "occluding_edge"
+        assert _error_px(fit, scene.a_center_px) < 0.08
+        assert fit.radius_px == pytest.approx(A_INNER_PX, abs=0.15)
+        single = measure_circle(image, (128.6, 157.1), edge_model="single")
+        assert single.model == "edge_peaks"
+
+
+def test_merged_rims_of_a_nearly_coaxial_a_over_b() -> None:
+    # Offsets of 0.3-2.5 px: B's hole rim within ~2 blur sigmas of A's inner rim, one merged peak.
+    rng = np.random.default_rng(18)
+    errors = []
+    for _ in range(6):
+        base = random_top_scene(rng, "A_in_B")
+        assert base.b_center_px is not None
+        offset, phi = rng.uniform(0.3, 2.5), rng.uniform(0.0, 2.0 * math.pi)
+        a = (base.b_center_px[0] + offset * math.cos(phi), base.b_center_px[1] + offset * math.sin(phi))
+        scene = TopScene(**{**base.__dict__, "a_center_px": a})
+        errors.append(_error_px(measure_circle(render_top(scene, rng), (128.6, 157.1)), a))
+    assert max(errors) < 0.1, errors
+
+
+def test_lone_edges_keep_the_edge_point_fit() -> None:
+    rng = np.random.default_rng(19)
+    for kind, stains, radius_range in (("A", "rim", (128.6, 157.1)), ("B", "none", (420.0, 450.0))):
+        for _ in range(3):
+            scene = random_top_scene(rng, kind, stains)
+            assert measure_circle(render_top(scene, rng), radius_range).model == "edge_peaks"
+
+
+def test_stains_on_a_fifth_of_the_edge() -> None:
+    rng = np.random.default_rng(20)
+    for kind in ("A", "A_in_B"):
+        for _ in range(4):
+            scene = random_top_scene(rng, kind, "edge")
+            assert scene.a_center_px is not None
+            fit = measure_circle(render_top(scene, rng), (128.6, 157.1))
+            assert _error_px(fit, scene.a_center_px) < 0.1
+
+
+@pytest.mark.parametrize(
+    ("kind", "part", "radius_range"),
+    [("A", "a", (128.6, 157.1)), ("B", "b", (420.0, 450.0)), ("A_in_B", "a", (128.6, 157.1)),
+     ("A_in_B", "a", (415.0, 432.0))],
+)
+def test_simulator_frames(kind: str, part: str, radius_range: tuple[float, float]) -> None:
+    # The simulator's own renderer: smoothstep edges, vignetting, its noise, tilted parts.
+    rng = np.random.default_rng(21)
+    for _ in range(3):
+        frame = sim_top_frame(rng, kind)
+        truth = frame.a_center_px if part == "a" else frame.b_center_px
+        assert truth is not None
+        assert _error_px(measure_circle(frame.image, radius_range), truth) < 0.08
 
 
 def test_bad_arguments() -> None:
@@ -136,6 +190,8 @@ def test_bad_arguments() -> None:
         measure_circle(np.zeros((10, 10, 3)), (3, 4))
     with pytest.raises(ValueError, match="polarity"):
         measure_circle(image, (10, 20), polarity="dark")  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="edge_model"):
+        measure_circle(image, (10, 20), edge_model="double")  # type: ignore[arg-type]
 
 
 def test_full_frame_is_fast() -> None:
