@@ -4,10 +4,11 @@
 
 Runs one campaign of N trials (default 8, seed 1, default config) per engine and worker count, the way
 `cell campaign` runs it (pool or LocalCluster start-up included), and reports trials per wall minute, the
-speed-up from 1 to 2 workers, and the wall time per simulated assembly (inside the trial, and campaign wall
-x workers / trials). Dask runs only if dask.distributed is installed. Checks that every engine produced the
-same trials (same ticks, sim time and truth). Writes benchmarks/results/campaign_speed.json. The load
-average before and after is recorded: on a shared machine the figures move with the other work.
+speed-up from 1 to 2 workers, the wall time per simulated assembly (inside the trial, and campaign wall x
+workers / trials), the CPU time per assembly and the share of the workers' cores the trials got. Dask runs
+only if dask.distributed is installed. Checks that every engine produced the same trials (same ticks, sim
+time and truth). Writes benchmarks/results/campaign_speed.json. The load average before and after is
+recorded: on a shared machine the figures move with the other work.
 """
 
 from __future__ import annotations
@@ -42,6 +43,7 @@ def _one(engine: str, workers: int, trials: int, seed: int) -> tuple[dict[str, A
         specs = plan_campaign(CellConfig(), seed, trials, Path(folder))
         run = run_campaign(specs, engine=engine, workers=workers)
     walls = [r["wall_time_s"] for r in run.results]
+    cpus = [r.get("cpu_time_s", 0.0) for r in run.results]
     row = {
         "engine": engine, "workers": workers, "trials": len(run.results),
         "successes": sum(r["outcome"] == "success" for r in run.results),
@@ -50,11 +52,15 @@ def _one(engine: str, workers: int, trials: int, seed: int) -> tuple[dict[str, A
         "wall_per_assembly_in_trial_s": {"mean": round(float(np.mean(walls)), 3),
                                          "max": round(float(np.max(walls)), 3)},
         "wall_per_assembly_campaign_s": round(run.wall_time_s * workers / len(run.results), 3),
+        "cpu_per_assembly_s": round(float(np.mean(cpus)), 3),
+        # the share of the workers' cores the trials got (1.0 on an idle machine; less when others load it)
+        "cpu_share_of_workers": round(float(np.sum(cpus)) / (run.wall_time_s * workers), 2),
         "sim_time_per_assembly_s": round(float(np.mean([r["sim_time_s"] for r in run.results])), 1),
     }
     print(f"{engine:5s} {workers} workers: {row['campaign_wall_s']:6.1f} s wall, "
           f"{row['trials_per_wall_minute']:5.1f} trials/min, in-trial wall per assembly "
-          f"{row['wall_per_assembly_in_trial_s']['mean']:.2f} s", flush=True)
+          f"{row['wall_per_assembly_in_trial_s']['mean']:.2f} s (cpu {row['cpu_per_assembly_s']:.2f} s), "
+          f"cpu share {row['cpu_share_of_workers']:.2f}", flush=True)
     return row, _fingerprint(run.results)
 
 

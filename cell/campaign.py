@@ -211,12 +211,14 @@ def run_trial(spec: TrialSpec) -> dict[str, Any]:
 
     start = time.perf_counter()
     with _TRIAL_LOCK:
+        cpu_start = time.thread_time()
         try:
             config = config_from_dict(spec.config, f"trial {spec.trial} config")
             result = run_assembly(config, spec.seed, Path(spec.out), faults=list(spec.faults))
         except Exception as error:  # noqa: BLE001 - a trial that raises is a result, not a campaign crash
             return error_result(spec, error, time.perf_counter() - start, detail=traceback.format_exc())
-    return {**result.to_json(), **_identity(spec)}
+        cpu_s = time.thread_time() - cpu_start  # the trial's thread only (not a Dask worker's own threads)
+    return {**result.to_json(), **_identity(spec), "cpu_time_s": round(cpu_s, 3)}
 
 
 # --- engines -----------------------------------------------------------------------------------

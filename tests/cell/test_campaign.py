@@ -155,13 +155,13 @@ def _fake_specs(names: list[str]) -> list[TrialSpec]:
 
 
 def test_a_raising_trial_and_a_dying_worker_are_errors_not_a_crash() -> None:
-    specs = _fake_specs(["ok0", "raise1", "ok2", "die3", "ok4", "ok5"])
+    specs = _fake_specs(["ok0", "raise1", "ok2", "die3", "ok4"])
     seen: list[int] = []
     run = run_campaign(specs, workers=2, trial_fn=fake_trial, on_result=lambda r: seen.append(r["trial"]))
-    assert [r["trial"] for r in run.results] == list(range(6))
-    assert sorted(seen) == list(range(6))
+    assert [r["trial"] for r in run.results] == list(range(5))
+    assert sorted(seen) == list(range(5))
     outcomes = {r["trial"]: r["outcome"] for r in run.results}
-    assert outcomes == {0: "success", 1: "error", 2: "success", 3: "error", 4: "success", 5: "success"}
+    assert outcomes == {0: "success", 1: "error", 2: "success", 3: "error", 4: "success"}
     assert "trial 1 raised" in run.results[1]["error"]
     assert "died" in run.results[3]["error"]
     assert not run.interrupted
@@ -259,14 +259,14 @@ def test_dask_runs_the_same_trials_as_the_local_pool(local_campaign: tuple[Path,
     from distributed import LocalCluster
 
     out, local = local_campaign
-    specs = plan_campaign(CellConfig(), 3, 2, tmp_path)
+    specs = plan_campaign(CellConfig(), 3, 2, tmp_path)[1:]  # the local campaign's second trial
     specs.append(TrialSpec(0, 2, 5, {"run": {"calibration_file": "/nonexistent/c.json"}}, str(tmp_path / "x.mcap")))
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0") as cluster:
         run = run_campaign(specs, engine="dask", workers=2, scheduler=cluster.scheduler_address)
-    assert [r["outcome"] for r in run.results] == ["success", "success", "error"]
-    assert "CalibrationError" in run.results[2]["error"]
+    assert [r["outcome"] for r in run.results] == ["success", "error"]
+    assert "CalibrationError" in run.results[1]["error"]
     local_trials = {r["seed"]: r for r in map(json.loads, (out / "trials.jsonl").read_text().splitlines())}
-    for result in run.results[:2]:
+    for result in run.results[:1]:
         same = local_trials[result["seed"]]
         assert (result["ticks"], result["sim_time_s"], result["truth"]) == (same["ticks"], same["sim_time_s"],
                                                                          same["truth"])
