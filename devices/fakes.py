@@ -104,10 +104,57 @@ class FakeStage(_Recorder):
         self._target = dict(self._position)
 
 
+class _ScriptedSensor(_Recorder):
+    """Trigger, then an answer ready `delay_s` of clock time later, served from a script in order (a list,
+    or a function of the answer's number from 0). A scripted exception is raised at its turn."""
+
+    def __init__(self, name: str, script: Any, clock: Clock | None, delay_s: float, what: str) -> None:
+        super().__init__()
+        self.name = name
+        self._script = script if callable(script) else list(script)
+        self._clock = clock
+        self._delay_ns = round(delay_s * NS_PER_S)
+        self._what = what
+        self._triggered_ns: int | None = None
+        self._served = 0
+
+    def _now(self) -> int:
+        return self._clock.now_ns() if self._clock is not None else 0
+
+    def trigger(self) -> None:
+        self._record("trigger")
+        self._triggered_ns = self._now()
+
+    def _ready(self, method: str) -> bool:
+        self._record(method)
+        return self._triggered_ns is not None and self._now() >= self._triggered_ns + self._delay_ns
+
+    def _take(self, method: str) -> Any:
+        """The next scripted answer (after the checks a real device makes)."""
+        self._record(method)
+        if self._triggered_ns is None:
+            raise DeviceError(self.name, "not_triggered", f"{method}() without trigger()")
+        if self._now() < self._triggered_ns + self._delay_ns:
+            raise DeviceError(self.name, "not_ready", f"{self._what} not ready")
+        self._triggered_ns = None
+        k = self._served
+        self._served += 1
+        if callable(self._script):
+            item = self._script(k)
+        elif k < len(self._script):
+            item = self._script[k]
+        else:
+            raise RuntimeError(f"{type(self).__name__} {self.name}: the script has only {len(self._script)} "
+                               f"{self._what}s")
+        if isinstance(item, BaseException):
+            raise item
+        return item
+
+
 FrameScript = Sequence[np.ndarray | BaseException] | Callable[[int], np.ndarray]
 
 
-class FakeCamera(_Recorder):
+class FakeCamera(_ScriptedSensor):
     """A camera serving scripted frames: a list (in order) or a function of the frame number (from 0).
 
     With a `clock`, a frame is ready `frame_time_s` after the trigger; without, at once.
@@ -115,51 +162,23 @@ class FakeCamera(_Recorder):
 
     def __init__(self, name: str, frames: FrameScript, shape: tuple[int, int], *, clock: Clock | None = None,
                  frame_time_s: float = 0.0, um_per_px: float = 3.5) -> None:
-        super().__init__()
-        self.name = name
+        super().__init__(name, frames, clock, frame_time_s, "frame")
         self.shape = shape
-        self._frames = frames if callable(frames) else list(frames)
-        self._clock = clock
-        self._frame_ns = round(frame_time_s * NS_PER_S)
         self._um_per_px = um_per_px
-        self._triggered_ns: int | None = None
-        self._served = 0
-
-    def _now(self) -> int:
-        return self._clock.now_ns() if self._clock is not None else 0
-
-    def trigger(self) -> None:
-        self._record("trigger")
-        self._triggered_ns = self._now()
 
     def frame_ready(self) -> bool:
-        self._record("frame_ready")
-        return self._triggered_ns is not None and self._now() >= self._triggered_ns + self._frame_ns
+        return self._ready("frame_ready")
 
     def read_frame(self) -> Frame:
-        self._record("read_frame")
-        if self._triggered_ns is None:
-            raise DeviceError(self.name, "not_triggered", "read_frame() without trigger()")
-        if self._now() < self._triggered_ns + self._frame_ns:
-            raise DeviceError(self.name, "not_ready", "frame not ready")
-        self._triggered_ns = None
         seq = self._served
-        self._served += 1
-        if callable(self._frames):
-            item: np.ndarray | BaseException = self._frames(seq)
-        elif seq < len(self._frames):
-            item = self._frames[seq]
-        else:
-            raise RuntimeError(f"FakeCamera {self.name}: the script has only {len(self._frames)} frames")
-        if isinstance(item, BaseException):
-            raise item
-        return Frame(camera=self.name, image=item, t_ns=self._now(), seq=seq, um_per_px=self._um_per_px)
+        image = self._take("read_frame")
+        return Frame(camera=self.name, image=image, t_ns=self._now(), seq=seq, um_per_px=self._um_per_px)
 
 
 ReadingScript = Sequence[float | None | LtmiReading | BaseException] | Callable[[int], float | None]
 
 
-class FakeLtmi(_Recorder):
+class FakeLtmi(_ScriptedSensor):
     """An LTMI serving scripted heights (mm; None = no reading, reason "no_surface"), LtmiReadings or
     exceptions, in order, or from a function of the reading number. With a `clock`, a reading is ready
     `reading_time_s` after the trigger.
@@ -167,42 +186,13 @@ class FakeLtmi(_Recorder):
 
     def __init__(self, readings: ReadingScript, *, clock: Clock | None = None, reading_time_s: float = 0.0,
                  name: str = "ltmi") -> None:
-        super().__init__()
-        self.name = name
-        self._readings = readings if callable(readings) else list(readings)
-        self._clock = clock
-        self._reading_ns = round(reading_time_s * NS_PER_S)
-        self._triggered_ns: int | None = None
-        self._served = 0
-
-    def _now(self) -> int:
-        return self._clock.now_ns() if self._clock is not None else 0
-
-    def trigger(self) -> None:
-        self._record("trigger")
-        self._triggered_ns = self._now()
+        super().__init__(name, readings, clock, reading_time_s, "reading")
 
     def reading_ready(self) -> bool:
-        self._record("reading_ready")
-        return self._triggered_ns is not None and self._now() >= self._triggered_ns + self._reading_ns
+        return self._ready("reading_ready")
 
     def read(self) -> LtmiReading:
-        self._record("read")
-        if self._triggered_ns is None:
-            raise DeviceError(self.name, "not_triggered", "read() without trigger()")
-        if self._now() < self._triggered_ns + self._reading_ns:
-            raise DeviceError(self.name, "not_ready", "reading not ready")
-        self._triggered_ns = None
-        k = self._served
-        self._served += 1
-        if callable(self._readings):
-            item: float | None | LtmiReading | BaseException = self._readings(k)
-        elif k < len(self._readings):
-            item = self._readings[k]
-        else:
-            raise RuntimeError(f"FakeLtmi {self.name}: the script has only {len(self._readings)} readings")
-        if isinstance(item, BaseException):
-            raise item
+        item = self._take("read")
         if isinstance(item, LtmiReading):
             return item
         if item is None:
