@@ -58,12 +58,22 @@ class CellConfig(BaseModel):
         return value
 
 
+MAX_SHOWN_CHARS = 80  # a bad value is echoed this far: enough to recognise it, never a flood
+
+
+def _printable(text: str) -> str:
+    """One line, no control characters (a key or value may hold anything), at most MAX_SHOWN_CHARS."""
+    shown = "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
+    return shown if len(shown) <= MAX_SHOWN_CHARS else shown[:MAX_SHOWN_CHARS] + "..."
+
+
 def _describe(error: ValidationError) -> str:
     lines = []
     for item in error.errors():
-        key = ".".join(str(part) for part in item["loc"]) or "(top level)"
-        lines.append(f"{key}: {item['msg']}" + (f" (got {item['input']!r})" if "input" in item
-                                                 and not isinstance(item["input"], dict) else ""))
+        key = _printable(".".join(str(part) for part in item["loc"])) or "(top level)"
+        got = item.get("input")
+        shown = f" (got {_printable(repr(got))})" if "input" in item and not isinstance(got, dict) else ""
+        lines.append(f"{key}: {_printable(item['msg'])}{shown}")
     return "; ".join(lines)
 
 
@@ -73,6 +83,8 @@ def config_from_dict(data: dict[str, Any], source: str = "config") -> CellConfig
         return CellConfig.model_validate(data)
     except ValidationError as error:
         raise ConfigError(f"{source}: {_describe(error)}") from None
+    except RecursionError:
+        raise ConfigError(f"{source}: nested too deeply to be a microcell config") from None
 
 
 def load_config(path: str | Path | None) -> CellConfig:
@@ -86,8 +98,10 @@ def load_config(path: str | Path | None) -> CellConfig:
         raise ConfigError(f"cannot read config file {path}: {error}") from None
     try:
         data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as error:
+    except (tomllib.TOMLDecodeError, ValueError) as error:  # ValueError: e.g. an integer of > 4300 digits
         raise ConfigError(f"{path}: not valid TOML: {error}") from None
+    except RecursionError:
+        raise ConfigError(f"{path}: not valid TOML: nested too deeply") from None
     return config_from_dict(data, str(path))
 
 
