@@ -15,11 +15,13 @@ class GrabFrame(CellLeaf):
     """Expose `camera` and write the Frame to blackboard `key`. Retries a lost frame itself.
 
     With `average_frames` > 1 the frame is the pixel mean of that many exposures (noise and the
-    frame-to-frame vibration fall with its square root; each exposure costs a frame time).
+    frame-to-frame vibration fall with its square root; each exposure costs a frame time). With
+    `keep_frames` > 1 the key holds that many separate frames (for a measurement that must check that
+    the camera was steady).
     """
 
     def __init__(self, name: str, camera: str, key: str, *, lost_frame_retries: int = 2,
-                 average_frames: int = 1) -> None:
+                 average_frames: int = 1, keep_frames: int = 1) -> None:
         super().__init__(name, writes=(key,))
         if average_frames < 1:
             raise ValueError(f"{name}: expected at least one frame to average, got {average_frames}")
@@ -27,6 +29,7 @@ class GrabFrame(CellLeaf):
         self.key = key
         self.lost_frame_retries = lost_frame_retries
         self.average_frames = average_frames
+        self.keep_frames = keep_frames  # > 1: the key holds a list of that many separate frames
         self._lost = 0
         self._frames: list[Frame] = []
 
@@ -55,10 +58,10 @@ class GrabFrame(CellLeaf):
             return Status.RUNNING
         self.ctx.emit_frame(self.camera_name, frame.image)
         self._frames.append(frame)
-        if len(self._frames) < self.average_frames:
+        if len(self._frames) < max(self.average_frames, self.keep_frames):
             self.camera.trigger()
             return Status.RUNNING
-        self.set(self.key, self._combined())
+        self.set(self.key, list(self._frames) if self.keep_frames > 1 else self._combined())
         return Status.SUCCESS
 
     def _combined(self) -> Frame:

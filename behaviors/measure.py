@@ -115,6 +115,58 @@ class MeasureCircle(JudgingLeaf):
         return Status.SUCCESS
 
 
+STEADY_PX = 0.3  # frames whose centres agree this well were not shaken against each other
+
+
+class MeasureCircleSteady(MeasureCircle):
+    """MeasureCircle on several frames of a still scene (blackboard list at `frame_key`): the centre is the
+    mean over the largest group of frames that agree within STEADY_PX; a shaken camera (vibration) moves
+    single frames by pixels. FAILURE `image_unsteady` when fewer than half the frames agree, after
+    `settle_s` of waiting, so that a Retry around it looks again once the shaking may have stopped.
+    """
+
+    def __init__(self, *args: Any, settle_s: float = 2.0, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self.settle_s = settle_s
+        self._failing_until_s: float | None = None
+
+    def initialise(self) -> None:
+        super().initialise()
+        self._failing_until_s = None
+
+    def update(self) -> Status:
+        if self._failing_until_s is not None:
+            return Status.RUNNING if self.ctx.now_s() < self._failing_until_s else Status.FAILURE
+        frames: list[Frame] = self.get(self.frame_key)
+        judged = [(frame, self.judge(frame.image, self.ctx.calibration, self.ctx.process)) for frame in frames]
+        good = [(f, j) for f, j in judged if j.ok]
+        if not good:
+            frame, judgement = judged[-1]
+            self._log(judgement)
+            self.keep_frame(frame, judgement.reason)
+            return self.fail(judgement.reason, judgement.message)
+        centres = np.array([j.result["center_px"] for _, j in good])
+        agree = [np.linalg.norm(centres - c, axis=1) <= STEADY_PX for c in centres]
+        best = max(agree, key=lambda mask: int(mask.sum()))
+        if best.sum() * 2 <= len(frames):
+            spread = float(np.ptp(centres, axis=0).max())
+            self.perception("circle", False, "image_unsteady", {"centers_px": centres.tolist()}, {"spread_px": spread})
+            self.fail("image_unsteady", f"only {int(best.sum())} of {len(frames)} frames agree "
+                      f"within {STEADY_PX} px (spread {spread:.2f} px): the camera is shaking")
+            self._failing_until_s = self.ctx.now_s() + self.settle_s
+            return Status.RUNNING
+        mean = centres[best].mean(axis=0)
+        centre = (float(mean[0]), float(mean[1]))
+        frame, judgement = good[int(np.argmax(best))]
+        self.perception("circle", True, "", {"center_px": list(centre), "frames_used": int(best.sum()),
+                                             "frames": len(frames)}, judgement.quality)
+        self.set(self.px_key, centre)
+        self.set(self.mm_key, top_px_to_world_mm(centre, self.ctx.devices.w1.position(), frame.image.shape,
+                                                 self.ctx.calibration))
+        self.keep_frame(frame, "used_by", roi_around(centre, judgement.result["radius_px"] + 24, frame.image.shape))
+        return Status.SUCCESS
+
+
 class FitACentre(MeasureCircle):
     """Fallback: A's inner-circle centre by a robust circle fit (stains rejected as outliers), near B.
 

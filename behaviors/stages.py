@@ -16,7 +16,14 @@ from behaviors.glue import CheckCured, CureGlue, EnsureVacuumOn, ReleaseVacuum
 from behaviors.imaging import GrabFrame
 from behaviors.leaf import CellLeaf
 from behaviors.ltmi import MeasureLtmiPoint, PointFn
-from behaviors.measure import ComputeAttitudeTarget, FitACentre, MatchACentre, MeasureBAttitude, MeasureCircle
+from behaviors.measure import (
+    ComputeAttitudeTarget,
+    FitACentre,
+    MatchACentre,
+    MeasureBAttitude,
+    MeasureCircle,
+    MeasureCircleSteady,
+)
 from behaviors.motion import MoveStage, from_blackboard, move_by
 from behaviors.params import ControlParams, ProcessParams
 from behaviors.planning import (
@@ -129,10 +136,23 @@ def measure_b(prep: Preparation, process: ProcessParams) -> Behaviour:
         ltmi_point("MeasureBTopRef", top_reference_point, "b/top_ref_point", ("b/center_mm",), process.ltmi_retries,
               process.ltmi_samples_depth),
         MoveStage("BackOverB", "w1", from_blackboard("w1/view_b"), reads=("w1/view_b",)),
-        GrabFrame("RegrabB", "c1", "top/frame"),
-        MeasureCircle("FindBCentreAgain", "top/frame", radius, "b/center_px", "b/center_mm"),
+        b_reference("RegrabB", "FindBCentreAgain", process),
     ]
     return StageTimer("b_measure", Sequence("MeasureB", memory=True, children=children))
+
+
+STEADY_FRAMES = 5  # frames of B's reference view: a shaken one must not become the reference
+STEADY_RETRIES = 12  # each failed look waits 2 s: long enough for a passing vibration
+
+
+def b_reference(grab_name: str, measure_name: str, process: ProcessParams) -> Behaviour:
+    """B's centre in the view the fine centring will use: from frames checked to agree (steady camera)."""
+    r_hole = process.b_hole_radius_mm
+    look = Sequence(f"Look[{measure_name}]", memory=True, children=[
+        GrabFrame(grab_name, "c1", "top/frames", keep_frames=STEADY_FRAMES),
+        MeasureCircleSteady(measure_name, "top/frames", (0.85 * r_hole, 1.15 * r_hole), "b/center_px", "b/center_mm"),
+    ])
+    return Retry(f"Retry[{measure_name}]", look, STEADY_RETRIES)
 
 
 def coarse_alignment(process: ProcessParams) -> Behaviour:

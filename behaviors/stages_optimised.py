@@ -23,9 +23,8 @@ from py_trees.composites import Parallel, Sequence
 from behaviors import stages
 from behaviors.context import Preparation
 from behaviors.geometry import ltmi_w1_target_mm
-from behaviors.imaging import GrabFrame
 from behaviors.leaf import CellLeaf
-from behaviors.measure import ComputeAttitudeTarget, MeasureCircle
+from behaviors.measure import ComputeAttitudeTarget
 from behaviors.motion import MoveStage
 from behaviors.params import ControlParams, ProcessParams, ServoParams
 from behaviors.planning import ComputeAPlane, ComputeBFloor, RecordPosition
@@ -117,7 +116,6 @@ def _focus_on_floor(prep: Preparation) -> Any:
 def measure_b(prep: Preparation, process: ProcessParams) -> Behaviour:
     """LTMI on B's floor and top-surface reference, then the top view over B focused from the LTMI's
     height: B's centre, measured where W1 stays for the fine centring."""
-    r_hole = process.b_hole_radius_mm
     return StageTimer("b_measure", Sequence("MeasureB", memory=True, children=[
         SeedBlackboard("NominalBCentre", "b/center_mm", prep.b_center_xy_mm),
         stages.ltmi_point("MeasureBFloor", stages.guide_point("b/center_mm", 2, process.depth_guide_distance_mm),
@@ -127,8 +125,7 @@ def measure_b(prep: Preparation, process: ProcessParams) -> Behaviour:
                           process.ltmi_retries, process.ltmi_samples_depth),
         MoveStage("ViewBInFocus", "w1", _focus_on_floor(prep), reads=("b/floor_center_z_mm",)),
         RecordPosition("RememberViewB", "w1", "w1/view_b"),
-        GrabFrame("GrabB", "c1", "top/frame"),
-        MeasureCircle("FindBCentre", "top/frame", (0.85 * r_hole, 1.15 * r_hole), "b/center_px", "b/center_mm"),
+        stages.b_reference("GrabB", "FindBCentre", process),
     ]))
 
 
