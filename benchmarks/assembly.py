@@ -82,7 +82,8 @@ def main() -> int:
     for stage, seconds in summary["stages_s"].items():
         paper = PAPER_STAGES_S.get(stage)
         print(f"{stage:18s} {seconds:7.1f} {paper if paper is not None else '':>8}")
-    print(f"cycle time (to release) mean {summary['cycle_time_s']['mean']:.1f} s, p95 {summary['cycle_time_s']['p95']:.1f} s; "
+    cycle = summary["cycle_time_s"]
+    print(f"cycle time (to release) mean {cycle['mean']:.1f} s, p95 {cycle['p95']:.1f} s; "
           f"total sim time mean {summary['sim_time_s']['mean']:.1f} s (paper ~276 s); "
           f"wall per run median {np.median([r['wall_time_s'] for r in runs]):.2f} s; "
           f"{elapsed:.0f} s for {len(runs)} runs on {args.workers} workers")

@@ -44,21 +44,23 @@ def _timed(name: str, moments: tuple[float, ...], devices: tuple[str | None, ...
 
 
 def matrix_specs() -> list[str]:
-    """Every fault at moments spread over the process (a default run takes ~175 s of sim time)."""
-    stage_moments = (5.0, 35.0, 75.0, 95.0, 130.0)
+    """Every fault at moments spread over the process: a default (optimised) run measures A in 0-9 s,
+    turns B in 9-15 s, measures B in 15-31 s, centres A in 31-42 s, goes to depth in 42-67 s, cures in
+    67-78 s and inspects until ~95 s."""
+    stage_moments = (3.0, 12.0, 33.0, 50.0, 62.0)
     specs = ["stain"]
-    specs += _timed("light-change", (10.0, 60.0, 100.0, 140.0), ("c1", "c2"))
-    specs += _timed("vibration", (15.0, 90.0, 120.0))
-    specs += _timed("ltmi-dropout", (5.0, 40.0, 65.0, 110.0, 125.0))
-    specs += _timed("camera-drop", (3.0, 50.0, 95.0), ("c1",)) + _timed("camera-drop", (22.0,), ("c2", "c3"))
-    specs += _timed("stage-timeout", (5.0, 70.0, 100.0), ("w1", "w4")) + _timed("stage-timeout", (22.0,), ("w5",))
+    specs += _timed("light-change", (5.0, 20.0, 36.0, 60.0), ("c1", "c2"))
+    specs += _timed("vibration", (15.0, 30.0, 38.0))
+    specs += _timed("ltmi-dropout", (2.0, 18.0, 45.0, 55.0, 62.0))
+    specs += _timed("camera-drop", (10.0, 28.0, 37.0), ("c1",)) + _timed("camera-drop", (10.0,), ("c2", "c3"))
+    specs += _timed("stage-timeout", (2.0, 33.0, 58.0), ("w1", "w4")) + _timed("stage-timeout", (10.0,), ("w5",))
     specs += _timed("stage-stall", stage_moments, ("w1", "w4", "w5"))
-    specs += _timed("ltmi-dead", (10.0, 60.0, 90.0, 115.0))
-    specs += _timed("camera-dead", (10.0, 50.0, 95.0), ("c1",)) + _timed("camera-dead", (25.0,), ("c2", "c3"))
-    specs += _timed("vacuum-loss", (20.0, 80.0, 110.0, 140.0))
-    specs += _timed("uv-failure", (0.0, 50.0, 100.0))
-    specs += _timed("estop", (5.0, 45.0, 90.0, 125.0, 150.0, 165.0))
-    specs += _timed(OPERATOR_ABORT, (5.0, 45.0, 90.0, 125.0, 150.0, 165.0))
+    specs += _timed("ltmi-dead", (2.0, 20.0, 46.0, 60.0))
+    specs += _timed("camera-dead", (5.0, 25.0, 36.0), ("c1",)) + _timed("camera-dead", (9.0,), ("c2", "c3"))
+    specs += _timed("vacuum-loss", (5.0, 25.0, 45.0, 62.0))
+    specs += _timed("uv-failure", (0.0, 40.0, 66.0))
+    specs += _timed("estop", (3.0, 14.0, 35.0, 50.0, 65.0, 72.0))
+    specs += _timed(OPERATOR_ABORT, (3.0, 14.0, 35.0, 50.0, 65.0, 72.0))
     return specs
 
 
