@@ -13,12 +13,19 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from cell.config import ConfigError, load_config
+from cell.errors import ConfigError
 
 if TYPE_CHECKING:
     from logs.reader import LogContents
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
+
+
+def load_config(path: str | None) -> Any:
+    """cell.config.load_config, imported on first use: `cell replay` must not pay for the simulator."""
+    from cell.config import load_config as load
+
+    return load(path)
 
 
 class UsageError(Exception):

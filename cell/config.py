@@ -13,13 +13,10 @@ from typing import Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from behaviors.params import ControlParams, ProcessParams
+from cell.errors import ConfigError
 from devices.drivers.compose import check_driver_names, parse_devices_config
 from devices.drivers.registry import known_driver_names
 from devices.sim import SimConfig
-
-
-class ConfigError(ValueError):
-    """A configuration that cannot be used; the message names the file, the key and the problem."""
 
 
 class RunParams(BaseModel):
