@@ -1,8 +1,13 @@
 """Focus measures of an image (higher = sharper) and the sub-step peak of a focus sweep.
 
-Every measure is quadratic in the grey levels and divided by the squared mean level, so it is
+Every measure is quadratic in the grey levels and divided by a squared mean level, so it is
 dimensionless and does not change when the light level changes by a global factor (the cell's light
-drifts by several per cent between frames, as much as a focus step changes the score).
+drifts by several per cent between frames, as much as a focus step changes the score). The sensor
+noise's share is estimated in each image and subtracted, so that a blurred frame's score does not
+rest on a noise floor that changes with the light.
+
+Cost: a few ms for a 640 x 512 frame (the tree scores every second pixel of C1's 1280 x 1024 frames);
+see benchmarks/perception_accuracy.py.
 """
 
 from __future__ import annotations
@@ -15,42 +20,68 @@ import numpy as np
 
 from perception.image_input import Roi, as_float_image, crop
 
-# Box size of the local mean that "normalized_variance" divides out, px: wider than an in-focus edge,
-# narrow enough that the ratio still changes with blur (at 65 px a 1.5x blur changed it by < 5 %), and
-# far narrower than the illumination's gradient.
-_LOCAL_MEAN_PX = 15
-_IMMERKAER = np.array([[1, -2, 1], [-2, 4, -2], [1, -2, 1]], np.float32)
+# Scales of the local means that "variance" and "normalized_variance" take off, px (Gaussian sigma):
+# wider than an in-focus edge, so the detail left is what blur removes, narrow enough that the measure
+# keeps changing with blur near focus (a 15 px box made "normalized_variance" miss the focal plane by
+# up to 2.6 um on 10 um sweeps; these: about 1 um at most).
+_DETAIL_SIGMA_PX = 2.0
+_CONTRAST_SIGMA_PX = 3.0
+# "normalized_variance" divides by the local mean, but never by less than this share of the global mean:
+# a dark hole's few grey levels would otherwise turn its noise into "contrast".
+_CONTRAST_FLOOR = 0.7
 _LOG_SIGMA_PX = 1.0
+# The noise is estimated on every _NOISE_STRIDE-th pixel in each direction: enough samples, 1/9 the cost.
+_NOISE_STRIDE = 3
 
 
-def _log_norm2() -> float:
-    """Squared L2 norm of the Laplacian-of-Gaussian filter as applied: its noise gain."""
-    delta = np.zeros((41, 41), np.float32)
-    delta[20, 20] = 1.0
-    response = cv2.Laplacian(cv2.GaussianBlur(delta, (0, 0), _LOG_SIGMA_PX), cv2.CV_32F, ksize=1)
-    return float(np.sum(response.astype(np.float64) ** 2))
+def _impulse_response_norm2(fn: Callable[[np.ndarray], np.ndarray]) -> float:
+    """Squared L2 norm of the linear filter ``fn`` as applied to an image: its white-noise gain."""
+    delta = np.zeros((61, 61), np.float32)
+    delta[30, 30] = 1.0
+    return float(np.sum(fn(delta).astype(np.float64) ** 2))
 
 
-_LOG_NORM2 = _log_norm2()
+def _log(img: np.ndarray) -> np.ndarray:
+    out: np.ndarray = cv2.Laplacian(cv2.GaussianBlur(img, (0, 0), _LOG_SIGMA_PX), cv2.CV_32F, ksize=1)
+    return out
+
+
+def _detail(img: np.ndarray, sigma_px: float) -> tuple[np.ndarray, np.ndarray]:
+    """The Gaussian local mean of ``img`` and the detail it leaves, img - local mean."""
+    local: np.ndarray = cv2.GaussianBlur(img, (0, 0), sigma_px, borderType=cv2.BORDER_REFLECT)
+    return local, img - local
+
+
+_LOG_NORM2 = _impulse_response_norm2(_log)
+_DETAIL_NORM2 = _impulse_response_norm2(lambda d: _detail(d, _DETAIL_SIGMA_PX)[1])
+_CONTRAST_NORM2 = _impulse_response_norm2(lambda d: _detail(d, _CONTRAST_SIGMA_PX)[1])
 
 
 def _noise_variance(img: np.ndarray) -> float:
     """Variance of the sensor noise, grey levels^2, from a robust Immerkaer estimate.
 
-    The kernel (1, -2, 1) x (1, -2, 1) cancels smooth structure. Its responses are trimmed at 4 robust
-    sigmas, which drops the few edge pixels (counted, they would make the estimate depend on focus),
-    and their RMS is used rather than their median, which steps with the integer grey levels.
+    The kernel (1, -2, 1) x (1, -2, 1) cancels smooth structure; it is evaluated on a sparse grid of
+    pixels. Its responses are trimmed at 4 robust sigmas, which drops the few edge pixels (counted, they
+    would make the estimate depend on focus), and their RMS is used rather than their median, which
+    steps with the integer grey levels.
     """
-    if min(img.shape) < 3:
+    h, w = img.shape
+    if min(h, w) < 3:
         return 0.0
-    resp = cv2.filter2D(img, cv2.CV_32F, _IMMERKAER, borderType=cv2.BORDER_REFLECT)[1:-1:2, 1:-1:2]
-    r = resp.ravel().astype(np.float64)
+    st = _NOISE_STRIDE if min(h, w) >= 10 * _NOISE_STRIDE else 1
+
+    def at(dv: int, du: int) -> np.ndarray:
+        return img[dv : h - 2 + dv : st, du : w - 2 + du : st]
+
+    resp = (at(0, 0) + at(0, 2) + at(2, 0) + at(2, 2)) - 2.0 * (at(0, 1) + at(1, 0) + at(1, 2) + at(2, 1))
+    resp += 4.0 * at(1, 1)
+    r = resp.ravel()
     s0 = float(np.median(np.abs(r))) / 0.6745
     if s0 <= 0.0:
-        s0 = float(np.sqrt(np.mean(r * r)))
+        s0 = float(np.sqrt(np.mean(r.astype(np.float64) ** 2)))
     kept = r[np.abs(r) < 4.0 * s0] if s0 > 0.0 else r
     # The kernel's squared L2 norm is 36.
-    return float(np.mean(kept * kept)) / 36.0 if kept.size else 0.0
+    return float(np.mean(kept.astype(np.float64) ** 2)) / 36.0 if kept.size else 0.0
 
 
 def _relative(signal: float, noise_term: float, mean: float) -> float:
@@ -59,17 +90,25 @@ def _relative(signal: float, noise_term: float, mean: float) -> float:
 
 
 def _variance(img: np.ndarray) -> float:
-    mean, std = cv2.meanStdDev(img)
-    return _relative(float(std[0, 0]) ** 2, _noise_variance(img), float(mean[0, 0]))
+    # The variance of the fine detail (the image less its local mean over ~2 px) over the squared
+    # global mean. A plain global variance is dominated by the scene's large dark and bright areas,
+    # which blur hardly changes: it missed the focal plane by up to 15 um on 10 um sweeps.
+    _, detail = _detail(img, _DETAIL_SIGMA_PX)
+    return _relative(float(np.mean(detail * detail)), _DETAIL_NORM2 * _noise_variance(img), float(np.mean(img)))
 
 
 def _normalized_variance(img: np.ndarray) -> float:
-    # Dividing by a local mean removes uneven illumination as well as the global level.
-    k = min(_LOCAL_MEAN_PX, (min(img.shape) // 2) * 2 + 1)
-    local = np.maximum(cv2.blur(img, (k, k), borderType=cv2.BORDER_REFLECT), 1e-3)
-    ratio = img / local
-    noise = _noise_variance(img) * float(np.mean(1.0 / (local * local)))
-    return float(max(float(np.var(ratio)) - noise, 0.0))
+    # The detail relative to its own local mean (local, Weber contrast): a pixel's contrast counts the
+    # same under dim and bright light, so uneven illumination does not weight one part of the image over
+    # another, as it does in "variance" (global mean) and the gradient measures.
+    mean = float(np.mean(img))
+    if mean <= 1e-9:
+        return 0.0
+    local, detail = _detail(img, _CONTRAST_SIGMA_PX)
+    inv = 1.0 / np.maximum(local, _CONTRAST_FLOOR * mean)
+    contrast = detail * inv
+    noise = _CONTRAST_NORM2 * _noise_variance(img) * float(np.mean(inv * inv))
+    return float(max(float(np.mean(contrast * contrast)) - noise, 0.0))
 
 
 def _tenengrad(img: np.ndarray) -> float:
@@ -81,7 +120,7 @@ def _tenengrad(img: np.ndarray) -> float:
 
 def _laplacian_variance(img: np.ndarray) -> float:
     # Laplacian of a Gaussian (sigma 1 px): a bare 3x3 Laplacian of this camera's frames is 90 % noise.
-    lap = cv2.Laplacian(cv2.GaussianBlur(img, (0, 0), _LOG_SIGMA_PX), cv2.CV_32F, ksize=1)
+    lap = _log(img)
     return _relative(float(np.var(lap)), _LOG_NORM2 * _noise_variance(img), float(np.mean(img)))
 
 
@@ -107,10 +146,16 @@ FOCUS_METHODS = tuple(_METHODS)
 def measure(image: np.ndarray, method: str = "tenengrad", *, roi: Roi | None = None) -> float:
     """The sharpness of ``image`` (or its ``roi`` = (u0, v0, u1, v1)) by ``method``; dimensionless.
 
-    Methods: "variance" (grey-level variance / mean^2), "normalized_variance" (variance of the image
-    divided by its local mean: also insensitive to uneven illumination), "tenengrad" (mean squared Sobel
-    gradient / mean^2), "laplacian_variance" (variance of the Laplacian / mean^2), "brenner" (mean squared
-    2-px difference, both directions, / mean^2). Higher is sharper; all are invariant to a global gain.
+    Methods (all less the sensor noise's share, all invariant to a global gain; higher is sharper):
+
+    - "variance": variance of the fine detail, the image less its Gaussian local mean (sigma 2 px),
+      over the squared global mean: how much grey-level variation blur removes, light-invariant.
+    - "normalized_variance": mean square of the same detail (sigma 3 px) divided pixel by pixel by the
+      local mean (floored at 0.7 x the global mean): local contrast, which uneven illumination does not
+      weight, unlike "variance" and the gradient measures (global mean).
+    - "tenengrad": mean squared Sobel gradient / mean^2.
+    - "laplacian_variance": variance of the Laplacian of a Gaussian (sigma 1 px) / mean^2.
+    - "brenner": mean squared 2-px difference, both directions, / mean^2.
     """
     fn = _METHODS.get(method)
     if fn is None:

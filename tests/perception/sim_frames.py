@@ -62,43 +62,62 @@ def _stains(rng: np.random.Generator, kind: str) -> tuple[Stain, ...]:
     return tuple(out)
 
 
-def sim_top_frame(
+@dataclass(frozen=True)
+class SimTopScene:
+    """Poses (world mm, C1 over the origin), stains in A's frame and the in-focus z of C1 (mm)."""
+
+    kind: str
+    a: Pose | None
+    b: Pose
+    stains: tuple[Stain, ...]
+    focus_z_mm: float
+
+
+def random_sim_scene(
     rng: np.random.Generator, kind: str, stains: str = "none", *, max_offset_um: float = 30.0
-) -> SimTopFrame:
-    """A random simulated top view. ``kind`` "A" (A in focus far above B: B out of view), "B" (B's
-    floor in focus, A away) or "A_in_B" (A in B's counterbore at the 10 um glue gap, offset up to
-    ``max_offset_um``, C1 focused on A's upper surface). Tilts as the simulator draws them (A up to 1.5,
-    B up to 2 deg), light within +-3 %, vibration offsets of ~0.1 px, the simulator's noise."""
-    view = TopView(CAMERA, PARTS, STAINS, NoiseBank(np.random.default_rng(rng.integers(2**32)), CAMERA.shape))
+) -> SimTopScene:
+    """A random scene. ``kind`` "A" (A far above B: B out of view; focus on A's upper surface), "B"
+    (B alone; focus on its floor) or "A_in_B" (A in B's counterbore at the 10 um glue gap, offset up to
+    ``max_offset_um``; focus on A's upper surface). Tilts as the simulator draws them (A up to 1.5, B up
+    to 2 deg); ``stains`` as `_stains`."""
     shift = rng.uniform(-0.2, 0.2, 2)  # where the parts sit relative to C1's axis, mm
     rot_b = _tilt(rng, 2.0)
-    b_floor = np.array([shift[0], shift[1], 0.0])
-    b = Pose(b_floor, rot_b)
+    b = Pose(np.array([shift[0], shift[1], 0.0]), rot_b)
     a: Pose | None = None
     if kind == "A_in_B":
         r = (max_offset_um / 1000.0) * math.sqrt(rng.uniform())
         phi = rng.uniform(0.0, 2.0 * math.pi)
-        # A's lower surface 10 um above B's floor, coaxial but for the offset.
-        a_lower = b.to_world(np.array([r * math.cos(phi), r * math.sin(phi), 0.010]))
-        a = Pose(a_lower, _tilt(rng, 0.1) @ rot_b)  # A lies nearly parallel to B's floor when glued
-        focus_z = float((a.origin_mm + PARTS.a_thickness_mm * a.normal)[2])
+        # A's lower surface 10 um above B's floor, coaxial but for the offset, nearly parallel to it.
+        a = Pose(b.to_world(np.array([r * math.cos(phi), r * math.sin(phi), 0.010])), _tilt(rng, 0.1) @ rot_b)
     elif kind == "A":
         a = Pose(np.array([shift[0], shift[1], 3.0]), _tilt(rng, 1.5))
         b = Pose(np.array([shift[0] + 50.0, shift[1], 0.0]), rot_b)  # out of view
-        focus_z = float((a.origin_mm + PARTS.a_thickness_mm * a.normal)[2]) + rng.uniform(-0.005, 0.005)
-    elif kind == "B":
-        focus_z = float(b_floor[2]) + rng.uniform(-0.005, 0.005)
-    else:
+    elif kind != "B":
         raise ValueError(f"unknown scene kind {kind!r}")
+    focus = float((a.origin_mm + PARTS.a_thickness_mm * a.normal)[2]) if a is not None else float(b.origin_mm[2])
+    return SimTopScene(kind, a, b, _stains(rng, stains) if a is not None else (), focus)
+
+
+def render_sim(scene: SimTopScene, rng: np.random.Generator, *, dz_um: float = 0.0) -> SimTopFrame:
+    """The frame of ``scene`` with C1's focal plane ``dz_um`` above the in-focus z, light within +-3 %,
+    a vibration offset of ~0.1 px and the simulator's noise (a fresh noise bank per frame)."""
+    view = TopView(CAMERA, PARTS, STAINS, NoiseBank(np.random.default_rng(rng.integers(2**32)), CAMERA.shape))
     cond = FrameConditions(light=float(rng.uniform(0.97, 1.03)), offset_px=tuple(rng.normal(0.0, 0.1, 2)))
-    w1 = (0.0, 0.0, focus_z)
-    image = view.render(w1, a, b, _stains(rng, stains) if a is not None else (), cond, rng)
+    image = view.render((0.0, 0.0, scene.focus_z_mm + dz_um / 1000.0), scene.a, scene.b, scene.stains, cond, rng)
     rows, cols = CAMERA.shape
     uc, vc = (cols - 1) / 2.0 + cond.offset_px[0], (rows - 1) / 2.0 + cond.offset_px[1]
 
     def px(p: np.ndarray) -> tuple[float, float]:
         return (float(uc + p[0] / MM_PER_PX), float(vc + p[1] / MM_PER_PX))
 
+    a = scene.a
     a_px = px(a.origin_mm + PARTS.a_thickness_mm * a.normal) if a is not None else None
-    b_px = px(b.origin_mm) if kind != "A" else None
+    b_px = px(scene.b.origin_mm) if scene.kind != "A" else None
     return SimTopFrame(image, a_px, b_px)
+
+
+def sim_top_frame(
+    rng: np.random.Generator, kind: str, stains: str = "none", *, max_offset_um: float = 30.0
+) -> SimTopFrame:
+    """A random simulated top view in focus: `random_sim_scene` rendered by `render_sim`."""
+    return render_sim(random_sim_scene(rng, kind, stains, max_offset_um=max_offset_um), rng)

@@ -2,14 +2,16 @@
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 import pytest
 
 from perception.focus import FOCUS_METHODS, FocusPeak, measure, measure_roi, peak
+from tests.perception.sim_frames import random_sim_scene, render_sim
 from tests.perception.synth import TopScene, random_disturbance, render_top
 
-ROI = (300, 250, 980, 770)  # A's inner rim and part of its ring: where the tree scores focus
-SHARP_METHODS = [m for m in FOCUS_METHODS if m != "variance"]  # a global variance barely sees blur
+ROI = (300, 250, 980, 770)  # A's inner rim and part of its ring
 
 
 def sim_blur_px(dz_um: float) -> float:
@@ -35,9 +37,8 @@ def test_scores_ignore_the_light_level(method: str) -> None:
     rng = np.random.default_rng(2)
     dim, bright = (measure(_frame(rng, 1.0, gain), method) for gain in (0.9, 1.1))
     assert dim == pytest.approx(bright, rel=0.05)
-    # ... while one step of blur changes them clearly more (except the global variance).
-    if method in SHARP_METHODS:
-        assert measure(_frame(rng, 1.5), method) < 0.9 * dim
+    # ... while one step of blur changes them clearly more.
+    assert measure(_frame(rng, 1.5), method) < 0.9 * dim
 
 
 def test_roi_and_measure_roi_agree() -> None:
@@ -56,26 +57,56 @@ def test_unknown_method_and_bad_images() -> None:
     assert measure(np.zeros((10, 10)), "tenengrad") == 0.0  # black frame: no light, no focus
 
 
-@pytest.mark.parametrize("method", ["tenengrad", "brenner", "laplacian_variance"])
+SWEEP_Z_MM = np.arange(-0.06, 0.0601, 0.01)
+
+
+@functools.cache
+def _sweep_frames(z_focus_mm: float) -> tuple[np.ndarray, ...]:
+    """A 10 um sweep over +-60 um, full frames at every second pixel as the tree scores them."""
+    rng = np.random.default_rng(int(1e6 * abs(z_focus_mm)))
+    frames = []
+    for z in SWEEP_Z_MM:
+        d = random_disturbance(rng)
+        scene = TopScene(
+            (640.3, 511.2),
+            None,
+            blur_a_px=sim_blur_px((z - z_focus_mm) * 1000.0),
+            light_gain=d.light_gain,
+            illumination=d.illumination,
+        )
+        frames.append(np.ascontiguousarray(render_top(scene, rng)[::2, ::2]))
+    return tuple(frames)
+
+
+@pytest.mark.parametrize("method", FOCUS_METHODS)
 def test_sweep_finds_the_focal_plane(method: str) -> None:
-    rng = np.random.default_rng(4)
-    for z_focus_mm in (-0.0043, 0.0071):
-        zs = np.arange(-0.06, 0.0601, 0.01)
-        scores = []
-        for z in zs:
-            d = random_disturbance(rng)
-            scene = TopScene(
-                (640.3, 511.2),
-                None,
-                blur_a_px=sim_blur_px((z - z_focus_mm) * 1000.0),
-                light_gain=d.light_gain,
-                illumination=d.illumination,
-            )
-            scores.append(measure(render_top(scene, rng, roi=ROI), method))
-        found = peak(zs, np.array(scores))
-        assert found.z_mm == pytest.approx(z_focus_mm, abs=0.004)  # within 0.4 step
-        assert found.significance > 3.0
+    for z_focus_mm in (-0.0043, 0.0021):
+        scores = [measure(frame, method) for frame in _sweep_frames(z_focus_mm)]
+        found = peak(SWEEP_Z_MM, np.array(scores))
+        assert found.z_mm == pytest.approx(z_focus_mm, abs=0.002)  # within 2 um
+        assert max(scores) > 2.0 * min(scores)  # the contrast the tree's Autofocus asks for is 1.5
         assert not found.at_sweep_end
+
+
+def test_simulator_sweep_of_b_finds_its_floor() -> None:
+    # The simulator's renderer, B's floor in focus at dz = 0: every method within 2 um.
+    rng = np.random.default_rng(5)
+    scene = random_sim_scene(rng, "B")
+    dz = np.arange(-60.0, 60.1, 10.0) + 3.7
+    frames = [render_sim(scene, rng, dz_um=float(z)).image[::2, ::2] for z in dz]
+    for method in FOCUS_METHODS:
+        found = peak(dz, np.array([measure(f, method) for f in frames]))
+        assert found.z_mm == pytest.approx(0.0, abs=2.0), method
+
+
+def test_variance_and_normalized_variance_differ_under_uneven_light() -> None:
+    # The same frame under a strong illumination slope: "normalized_variance" (local contrast) changes
+    # less than "variance" (detail over the global mean), which weights the brighter side more.
+    rng = np.random.default_rng(6)
+    flat = render_top(TopScene((640.3, 511.2), None, noise_sigma=0.0), rng, roi=ROI)
+    sloped = render_top(TopScene((640.3, 511.2), None, noise_sigma=0.0, illumination=(0.6, 0.0)), rng, roi=ROI)
+    change = {m: abs(measure(sloped, m) / measure(flat, m) - 1.0) for m in ("variance", "normalized_variance")}
+    assert change["normalized_variance"] < 0.5 * change["variance"], change
 
 
 def test_peak_of_a_parabola_is_exact_and_order_free() -> None:
