@@ -87,7 +87,8 @@ def test_reperceive_agrees_with_the_run_and_sees_a_stricter_config(tmp_path: Pat
     same = json.loads(capsys.readouterr().out)
     assert same["frames"] > 20
     assert same["differing"] == 0
-    assert same["max_shift_px"] < 0.05
+    # B's reference is the mean of five frames, of which the log keeps one: that one differs by its noise
+    assert same["max_shift_px"] < 0.15
     strict = tmp_path / "strict.toml"
     strict.write_text("[process]\nfallback_min_inlier_share = 1.0\n")
     assert main(["reperceive", str(log), "--config", str(strict), "--json"]) == 0
