@@ -31,7 +31,6 @@ class RunParams(BaseModel):
     max_sim_time_s: float = Field(default=1200.0, gt=0.0)
     faults: tuple[str, ...] = ()
     calibration_file: str | None = None
-    preview_every_n_frames: int = Field(default=1, ge=1)
 
 
 class CellConfig(BaseModel):

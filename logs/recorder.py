@@ -50,7 +50,7 @@ class Recorder:
         target: str | os.PathLike[str] | IO[bytes],
         *,
         profile: str = PROFILE,
-        flush_period_s: float = 1.0,
+        flush_period_s: float = 0.5,
         wall_time_ns: Callable[[], int] = time.time_ns,
         chunk_size_bytes: int = CHUNK_SIZE_BYTES,
     ) -> None:
@@ -235,8 +235,10 @@ class Recorder:
         """Close the chunk in progress and push everything written so far to the OS."""
         if self._closed:
             return
+        # The clock before the flush: the next one is due a period after this data reached the OS.
+        started_ns = self._wall_time_ns()
         self._writer.flush()
-        self._last_flush_ns = self._wall_time_ns()
+        self._last_flush_ns = started_ns
         self.flushes += 1
 
     def close(self) -> None:

@@ -242,7 +242,7 @@ def scan(
     """
     report.profile = _header_profile(buf)
     summary, why_not = read_summary(buf)
-    if summary is not None and summary.chunk_indexes:
+    if summary is not None:
         report.indexed = True
         if summary.statistics is not None:
             report.message_count_expected = summary.statistics.message_count

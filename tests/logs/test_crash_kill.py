@@ -138,12 +138,6 @@ def test_a_killed_run_recovers_every_tick_but_the_last_second(tmp_path: Path, tr
     assert lag_s <= MAX_LAG_S, f"the last recovered tick is {lag_s:.3f} s older than the kill"
 
 
-@pytest.mark.xfail(
-    raises=LagExceededError, strict=True,
-    reason="logs/recorder.py flushes only at a write at least flush_period_s (1 s) after the previous flush "
-           "ended, so the data on disk can be a tick more than 1 s old (0.1 s ticks in --realtime); a flush "
-           "period of 0.5 s would keep the promise",
-)
 def test_a_realtime_run_killed_just_before_a_flush_loses_at_most_a_second(tmp_path: Path) -> None:
     log, out = tmp_path / "killed.mcap", tmp_path / "recovered.mcap"
     with subprocess.Popen(_cell("run", "--seed", "1", "--realtime", "--out", str(log)),
