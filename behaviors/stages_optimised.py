@@ -37,10 +37,18 @@ CENTRE_FRAMES = 2  # frames averaged per centre period: vibration and noise are 
 FEEDFORWARD_TIMES_TOLERANCE = 2.0  # feed-forward while the error exceeds this many tolerances
 
 
-def nominal_floor_distance_mm(process: ProcessParams) -> float:
-    """Where to probe B's floor around its NOMINAL centre (known to +-0.2 mm): mid-way across the floor
-    annulus, so that the probe stays between the hole and the counterbore wall."""
-    return (process.b_hole_radius_mm + process.b_counterbore_radius_mm) / 2.0
+FLOOR_PROBE_STEP_MM = 0.15  # a probe that found B's hole (B is off its nominal place) tries further out
+
+
+def floor_probe(process: ProcessParams) -> Any:
+    """B's floor probed near its centre (a residual tilt between A and B moves the gap less there), around
+    B's NOMINAL centre (known to +-0.2 mm): a probe that lands in the hole moves outwards on the retry."""
+
+    def point(leaf: CellLeaf, attempt: int) -> tuple[float, float]:
+        c = leaf.get("b/center_mm")
+        return float(c[0]), float(c[1] + process.depth_guide_distance_mm + FLOOR_PROBE_STEP_MM * attempt)
+
+    return point
 
 
 class SeedBlackboard(CellLeaf):
@@ -104,7 +112,7 @@ def measure_a_attitude(prep: Preparation, process: ProcessParams, cal: CellCalib
 def attitude_while_travelling(prep: Preparation, process: ProcessParams, control: ControlParams,
                               cal: CellCalibration) -> Behaviour:
     """Controller I turns B while W1 carries the LTMI to B's floor point (nominal place)."""
-    floor_xy = (prep.b_center_xy_mm[0], prep.b_center_xy_mm[1] + nominal_floor_distance_mm(process))
+    floor_xy = (prep.b_center_xy_mm[0], prep.b_center_xy_mm[1] + process.depth_guide_distance_mm)
     w1_xy = ltmi_w1_target_mm(floor_xy, cal)
     to_b = MoveStage("ToBFloorPoint", "w1", lambda leaf: {"x": w1_xy[0], "y": w1_xy[1], "z": prep.b_floor_z_mm})
     return Parallel("AttitudeWhileTravelling", policy=ParallelPolicy.SuccessOnAll(), children=[
@@ -124,7 +132,7 @@ def measure_b(prep: Preparation, process: ProcessParams) -> Behaviour:
     height: B's centre, measured where W1 stays for the fine centring."""
     return StageTimer("b_measure", Sequence("MeasureB", memory=True, children=[
         SeedBlackboard("NominalBCentre", "b/center_mm", prep.b_center_xy_mm),
-        stages.ltmi_point("MeasureBFloor", stages.guide_point("b/center_mm", 2, nominal_floor_distance_mm(process)),
+        stages.ltmi_point("MeasureBFloor", floor_probe(process),
                           "b/floor_point", ("b/center_mm",), process.ltmi_retries, process.ltmi_samples_depth),
         ComputeBFloor("BFloor"),
         stages.ltmi_point("MeasureBTopRef", stages.top_reference_point, "b/top_ref_point", ("b/center_mm",),
