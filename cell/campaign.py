@@ -439,7 +439,8 @@ def summarise(results: Sequence[dict[str, Any]], *, campaign_wall_s: float | Non
     for r in ok:
         stage_names += [s for s in r.get("stages", {}) if s not in stage_names]
     stages = {s: _stats((float(r["stages"].get(s, 0.0)) for r in ok), absolute=False) for s in stage_names}
-    cycle = _stats((float(r["sim_time_s"]) for r in ok), absolute=False)
+    # Cycle time: until A is released and the sucker lifted (the final inspection comes after it).
+    cycle = _stats((float(r.get("cycle_time_s") or r["sim_time_s"]) for r in ok), absolute=False)
     wall = _stats((float(r.get("wall_time_s", 0.0)) for r in results), absolute=False)
     summary: dict[str, Any] = {
         "trials": len(results),
