@@ -204,6 +204,26 @@ def measure_circle(
     margin = 2.0 * max(1.0, r_lo // 32) + 3.0
     window1 = (max(r_lo, c0.radius_px - margin), min(r_hi, c0.radius_px + margin))
     circle, inliers, edges = _measure_pass(img, c0.center_px, window1, n_rays, pol, DERIVATIVE_SIGMA_PX, rng)
+    return _finish(img, (u0, v0), circle, inliers, edges, (r_lo, r_hi), n_rays, pol, rng, min_inlier_share,
+                   edge_model)
+
+
+def _finish(
+    img: np.ndarray,
+    origin: tuple[int, int],
+    circle: tuple[float, float, float],
+    inliers: np.ndarray,
+    edges: RayEdges,
+    radius_range: tuple[float, float],
+    n_rays: int,
+    pol: int,
+    rng: np.random.Generator,
+    min_inlier_share: float,
+    edge_model: str,
+) -> CircleFit:
+    """Pass 2 (derivative scale matched to the edge's blur, narrow window) from a first pass's circle,
+    the occluding-edge model if a second edge is close, and the checks."""
+    r_lo, r_hi = radius_range
     sigma2 = _matched_sigma_px(edges, inliers, circle[2], DERIVATIVE_SIGMA_PX)
     window2 = (max(r_lo, circle[2] - _PASS2_HALF_WINDOW_PX), min(r_hi, circle[2] + _PASS2_HALF_WINDOW_PX))
     # Pass 2 starts from pass 1's circle: the choice among candidates is made, only the measuring is redone.
@@ -222,6 +242,7 @@ def measure_circle(
         raise PerceptionError("radius_out_of_range", f"fitted radius {radius:.2f} px outside {r_lo:.1f}-{r_hi:.1f} px")
     if share < min_inlier_share:
         raise PerceptionError("too_few_inliers", f"only {share:.0%} of the rays agree (need {min_inlier_share:.0%})")
+    u0, v0 = origin
     return CircleFit(
         center_px=(cu + u0, cv + v0),
         radius_px=radius,
@@ -230,3 +251,36 @@ def measure_circle(
         n_points=int(inlier_res.size),
         model=model,
     )
+
+
+def refine_circle(
+    image: np.ndarray,
+    center_px: tuple[float, float],
+    radius_px: float,
+    roi: Roi | None = None,
+    *,
+    polarity: Polarity = "any",
+    n_rays: int = 360,
+    search_px: float = 4.0,
+    min_inlier_share: float = 0.25,
+    edge_model: EdgeModel = "auto",
+) -> CircleFit:
+    """Measure a circle known to within ~``search_px``/2 (its centre ``center_px`` in full-image px and
+    its radius ``radius_px``), e.g. from template matching: `measure_circle` without its search, from
+    the edge points within ``search_px`` of the given circle on. Same result, errors and options."""
+    if polarity not in _POLARITY:
+        raise ValueError(f"polarity must be one of {sorted(_POLARITY)}, got {polarity!r}")
+    if edge_model not in ("auto", "single"):
+        raise ValueError(f"edge_model must be 'auto' or 'single', got {edge_model!r}")
+    if not radius_px > search_px > 0.0:
+        raise ValueError(f"need radius_px > search_px > 0, got {radius_px}, {search_px}")
+    img, (u0, v0) = crop(as_float_image(image), roi)
+    start = (float(center_px[0]) - u0, float(center_px[1]) - v0, float(radius_px))
+    rng = np.random.default_rng(0x5EED)
+    window = (start[2] - search_px, start[2] + search_px)
+    circle, inliers, edges = _measure_pass(
+        img, start[:2], window, n_rays, _POLARITY[polarity], DERIVATIVE_SIGMA_PX, rng, start
+    )
+    radius_range = (start[2] - 2.0 * search_px, start[2] + 2.0 * search_px)
+    return _finish(img, (u0, v0), circle, inliers, edges, radius_range, n_rays, _POLARITY[polarity], rng,
+                   min_inlier_share, edge_model)

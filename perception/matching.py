@@ -2,7 +2,15 @@
 
 `match` finds the template's centre in the image with subpixel precision (2-D quadratic fit to the NCC
 peak) and reports the peak score, its peak-to-sidelobe ratio and the ratio of the best competing peak.
-`ring_template` draws the model of A's inner circle that the fine-centre stage matches.
+`ring_template` draws the model of A's inner circle that the fine-centre stage matches; the template
+it returns knows its geometry (`RingTemplate`), and `match` then, by default:
+
+- correlates over the ring only (`ring_template_mask`): A's hole shows whatever lies beneath (B's floor
+  as a crescent, B's hole), which the template cannot know; only a 1.5 px band inside A's rim counts.
+  That cut the pull of B's crescent from 1.2 px to ~0.5 px, but not to zero: the band still "looks"
+  for the darkest place near the rim, which on the crescent's side is inside B's hole rim;
+- refines the position from A's rim itself (`circles.refine_circle`, the occluding-edge model), starting
+  at the correlation peak: the match locates A and judges the confidence, the rim measures it (0.03 px).
 
 Coordinates: (u, v) = (column, row) px of the full image, (0, 0) the centre of the top-left pixel; a
 template of width w and height h has its centre at ((w - 1) / 2, (h - 1) / 2).
@@ -17,24 +25,36 @@ import cv2
 import numpy as np
 from scipy.special import ndtr
 
+from perception import circles
+from perception.errors import PerceptionError
 from perception.image_input import Roi, as_float_image, crop
 
-# Defaults tuned on the synthetic top views of tests/perception (see benchmarks/perception_accuracy.py):
-# A's inner circle against `ring_template` scores >= 0.985 when A is there (alone or over B, blur up to
-# 3 px); noise or a wrong scene scores well below 0.5.
-DEFAULT_MIN_SCORE = 0.8
-# A template as large as A's inner circle gives one broad NCC hill, not a spike: a true match shows a
-# PSR of 2.3-2.8 in a +-60 px search region. PSR only refuses surfaces with no peak at all.
+# Defaults tuned on the synthetic top views of tests/perception (see benchmarks/perception_accuracy.py),
+# for the ring mask: A's inner circle against `ring_template` scores >= 0.86 when A is there (alone or
+# over B, blur up to 3 px), >= 0.73 with small stains >= 60 um from the rims; the stain fault and big
+# stains on the rim score <= 0.64 (unmasked, all of these were >= 0.985: stains hardly showed); noise or
+# a wrong scene scores well below 0.5.
+DEFAULT_MIN_SCORE = 0.7
+# A true match shows a PSR of ~9-10 in a +-60 px search region (masked; 2.3-2.8 unmasked, one broad
+# hill). PSR only refuses surfaces with no peak at all.
 DEFAULT_MIN_PSR = 1.5
 DEFAULT_MAX_SECOND_PEAK_RATIO = 0.9
 # Half-size of the zone around the main peak excluded from the sidelobe and second-peak searches, px.
 DEFAULT_EXCLUSION_PX = 5
 # Clean frames and stains >= 60 um from the rims give exactly 0; the stain fault (3-6 blobs of 60-150 um
 # straddling A's inner rim) gave >= 0.0146 in 60 of 60 synthetic cases; a 20 um stain on the rim ~0.003.
+# (The score refuses most stained frames now; this catches the rest.)
 DEFAULT_MAX_ANOMALY_SHARE = 0.006
 # The anomaly band: bright-side template pixels this far from its edges, px. The first 3 px are left
 # out because there a sub-pixel or blur mismatch of the edge alone would look dark.
 _BAND_PX = (3.0, 14.0)
+
+
+# The band inside A's rim that the ring mask keeps, px: without any dark side the template is flat where
+# it counts and its position undefined; wider bands let B's crescent pull more (3 px: 0.96 px p95).
+RING_MASK_INSIDE_PX = 1.5
+# A rim refinement that moves the match farther than this (px) disagrees with it: "ambiguous".
+MAX_REFINE_SHIFT_PX = 2.0
 
 
 @dataclass(frozen=True)
@@ -52,6 +72,10 @@ class Match:
     (the peak is on the edge of the search region, the true one may lie outside).
     anomaly_share: share (0..1) of the template's bright side near its edges (3-14 px from them) where
     the image is darker than halfway to the template's dark level: a stain there pulls the match.
+    refinement: how center_px was finished: "" (the correlation peak), "rim" (A's rim measured from the
+    peak on: `circles.refine_circle`, its model "edge_peaks") or "occluding_rim" (its model
+    "occluding_edge": a second rim, B's, ran close inside A's). ncc_center_px: the correlation peak's
+    position (= center_px when not refined), px.
     """
 
     center_px: tuple[float, float]
@@ -61,6 +85,34 @@ class Match:
     ok: bool
     reason: str
     anomaly_share: float = 0.0
+    refinement: str = ""
+    ncc_center_px: tuple[float, float] | None = None
+
+
+class RingTemplate(np.ndarray):
+    """A `ring_template` image (float32 ndarray) that also carries its geometry, px: ``r_inner_px``,
+    ``r_outer_px``. `match` uses it to mask A's hole and to measure A's rim from the match on."""
+
+    r_inner_px: float
+    r_outer_px: float
+
+    def __array_finalize__(self, obj: object) -> None:
+        # Views and copies keep the geometry (a slice's centre may differ: match checks the shape).
+        self.r_inner_px = float(getattr(obj, "r_inner_px", 0.0))
+        self.r_outer_px = float(getattr(obj, "r_outer_px", 0.0))
+
+
+def ring_template_mask(r_inner_px: float, size_px: int, inside_px: float = RING_MASK_INSIDE_PX) -> np.ndarray:
+    """The (size_px, size_px) uint8 support (1 = counts) of a ring template for `match`: everything but
+    A's hole deeper than ``inside_px`` inside its rim at ``r_inner_px`` (centred like `ring_template`)."""
+    if size_px < 3:
+        raise ValueError(f"size_px must be at least 3, got {size_px}")
+    if not 0.0 <= inside_px < r_inner_px:
+        raise ValueError(f"need 0 <= inside_px < r_inner_px, got {inside_px}, {r_inner_px}")
+    c = (size_px - 1) / 2.0
+    x = np.arange(size_px) - c
+    rho = np.hypot(x[None, :], x[:, None])
+    return (rho >= r_inner_px - inside_px).astype(np.uint8)
 
 
 def ring_template(
@@ -76,7 +128,8 @@ def ring_template(
     inside a bright ring out to ``r_outer_px``, centred at ((size - 1) / 2, (size - 1) / 2), edges
     blurred by a Gaussian of ``blur_px``. Beyond ``r_outer_px`` the level is ``outside``, by default
     ``bright`` (A's ring goes on to its outer rim, far beyond the template). Grey levels are arbitrary
-    units: NCC ignores gain and offset."""
+    units: NCC ignores gain and offset. The result is a `RingTemplate`: a plain float32 array that also
+    knows its radii, which `match` uses (mask, rim refinement)."""
     if size_px < 3:
         raise ValueError(f"size_px must be at least 3, got {size_px}")
     if not 0.0 < r_inner_px < r_outer_px:
@@ -91,7 +144,9 @@ def ring_template(
     inner = ndtr((r_inner_px - rho) / s)
     outer = ndtr((r_outer_px - rho) / s)
     img = outer_level + (bright - outer_level) * outer + (dark - bright) * inner
-    return img.astype(np.float32)
+    ring = np.ascontiguousarray(img, dtype=np.float32).view(RingTemplate)
+    ring.r_inner_px, ring.r_outer_px = float(r_inner_px), float(r_outer_px)
+    return ring
 
 
 def _quadratic_peak(R: np.ndarray, row: int, col: int) -> tuple[float, float]:
@@ -179,6 +234,8 @@ def match(
     max_second_peak_ratio: float = DEFAULT_MAX_SECOND_PEAK_RATIO,
     exclusion_px: int = DEFAULT_EXCLUSION_PX,
     max_anomaly_share: float = DEFAULT_MAX_ANOMALY_SHARE,
+    mask: np.ndarray | str | None = "auto",
+    refine: str = "auto",
 ) -> Match:
     """Find ``template`` in ``image`` (within ``roi`` = (u0, v0, u1, v1) if given): the subpixel
     position (px, full image) of the template's centre, with its NCC score and confidence figures.
@@ -188,16 +245,31 @@ def match(
     ("low_psr"), a competing peak reaches ``max_second_peak_ratio`` of it or more than
     ``max_anomaly_share`` of the template's bright side near its edges is dark in the image
     ("ambiguous": stains there pull an NCC match by up to a few px).
-    Raises ValueError when the search region is smaller than the template or either is flat.
+
+    ``mask``: the template pixels that count (uint8 or bool array of the template's shape, nonzero =
+    counts), None (all) or "auto": `ring_template_mask` for a `RingTemplate`, else all. ``refine``
+    "auto": for a `RingTemplate` whose match is ok, the position is measured from A's rim from the
+    match on (`circles.refine_circle`; see ``Match.refinement``; if that fails the correlation peak is
+    kept, if it moves more than `MAX_REFINE_SHIFT_PX` the match is "ambiguous"); "none": the correlation
+    peak. Raises ValueError when the search region is smaller than the template or either is flat.
     """
+    if refine not in ("auto", "none"):
+        raise ValueError(f"refine must be 'auto' or 'none', got {refine!r}")
+    ring = template if isinstance(template, RingTemplate) and template.r_inner_px > 0.0 else None
     img, (u0, v0) = crop(as_float_image(image), roi)
-    tpl = as_float_image(template)
+    tpl = as_float_image(np.asarray(template))
     th, tw = tpl.shape
     if img.shape[0] < th or img.shape[1] < tw:
         raise ValueError(f"search region {img.shape[1]}x{img.shape[0]} px is smaller than the template {tw}x{th}")
     if float(tpl.std()) == 0.0:
         raise ValueError("template is flat: NCC is undefined")
-    R = cv2.matchTemplate(img, tpl, cv2.TM_CCOEFF_NORMED)
+    support = _support(tpl, mask, ring)
+    # Masked: zero-mean NCC over the support (OpenCV >= 4.x: means and norms over the mask only).
+    R = (
+        cv2.matchTemplate(img, tpl, cv2.TM_CCOEFF_NORMED)
+        if support is None
+        else cv2.matchTemplate(img, tpl, cv2.TM_CCOEFF_NORMED, mask=support)
+    )
     # A flat image region gives NaN/inf in OpenCV's normalisation: no correlation there.
     R = np.where(np.isfinite(R), R, -1.0).astype(np.float32)
     flat_index = int(np.argmax(R))
@@ -221,12 +293,49 @@ def match(
         reason = "ambiguous"
     else:
         reason = ""
+    refined, how = center, ""
+    if ring is not None and refine == "auto" and reason == "":
+        refined, how = _refine_on_rim(image, center, ring.r_inner_px, roi)
+        if math.dist(refined, center) > MAX_REFINE_SHIFT_PX:
+            refined, how, reason = center, "", "ambiguous"
     return Match(
-        center_px=center,
+        center_px=refined,
         score=score,
         psr=psr,
         second_peak_ratio=second,
         ok=reason == "",
         reason=reason,
         anomaly_share=anomaly,
+        refinement=how,
+        ncc_center_px=center,
     )
+
+
+def _refine_on_rim(
+    image: np.ndarray, center: tuple[float, float], r_inner_px: float, roi: Roi | None
+) -> tuple[tuple[float, float], str]:
+    """A's inner rim measured from the match on: (centre px, refinement) or the match's own centre."""
+    try:
+        fit = circles.refine_circle(image, center, r_inner_px, roi, polarity="dark_inside", min_inlier_share=0.5)
+    except PerceptionError:
+        return center, ""
+    return fit.center_px, "occluding_rim" if fit.model == "occluding_edge" else "rim"
+
+
+def _support(tpl: np.ndarray, mask: np.ndarray | str | None, ring: RingTemplate | None) -> np.ndarray | None:
+    """The uint8 support for cv2.matchTemplate, or None for the whole template."""
+    if isinstance(mask, str):
+        if mask != "auto":
+            raise ValueError(f"mask must be an array, 'auto' or None, got {mask!r}")
+        if ring is None:
+            return None
+        return ring_template_mask(ring.r_inner_px, tpl.shape[0]) if tpl.shape[0] == tpl.shape[1] else None
+    if mask is None:
+        return None
+    m = np.asarray(mask)
+    if m.shape != tpl.shape:
+        raise ValueError(f"mask shape {m.shape} differs from the template's {tpl.shape}")
+    support = (m != 0).astype(np.uint8)
+    if not support.any():
+        raise ValueError("mask is empty: nothing to correlate")
+    return support

@@ -7,7 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from perception.matching import Match, match, ring_template
+from perception.matching import Match, RingTemplate, match, ring_template, ring_template_mask
+from tests.perception.sim_frames import sim_top_frame
 from tests.perception.synth import A_INNER_PX, TopScene, random_top_scene, render_top
 
 R_IN = A_INNER_PX
@@ -25,12 +26,16 @@ def _roi(center: tuple[float, float]) -> tuple[int, int, int, int]:
     )
 
 
-def _match_scene(scene: TopScene, rng: np.random.Generator) -> tuple[Match, float]:
-    image = render_top(scene, rng)
+def _match_scene(scene: TopScene, rng: np.random.Generator, **kwargs: object) -> tuple[Match, float]:
+    """Match ``scene`` as the tree does, +-60 px around B's centre (A's, if B is not in view); only the
+    search region is rendered (the match sees nothing else), in its own coordinates."""
     assert scene.a_center_px is not None
     around = scene.b_center_px if scene.b_center_px is not None else scene.a_center_px
-    found = match(image, TEMPLATE, roi=_roi((around[0] + 7.3, around[1] - 11.8)))
-    return found, math.dist(found.center_px, scene.a_center_px)
+    u0, v0, u1, v1 = _roi((around[0] + 7.3, around[1] - 11.8))
+    window = render_top(scene, rng, roi=(u0, v0, u1, v1))
+    found = match(window, TEMPLATE, **kwargs)  # type: ignore[arg-type]
+    truth = (scene.a_center_px[0] - u0, scene.a_center_px[1] - v0)
+    return found, math.dist(found.center_px, truth)
 
 
 def test_ring_template_geometry() -> None:
@@ -50,6 +55,22 @@ def test_ring_template_geometry() -> None:
         ring_template(30.0, 20.0, 81)
     with pytest.raises(ValueError, match="differ"):
         ring_template(20.0, 30.0, 81, dark=5.0, bright=5.0)
+    assert isinstance(t, RingTemplate)
+    assert (t.r_inner_px, t.r_outer_px) == (20.0, 30.0)
+    assert isinstance(t[1:-1], RingTemplate)
+    assert t[1:-1].r_inner_px == 20.0
+
+
+def test_ring_template_mask() -> None:
+    m = ring_template_mask(20.0, 81)
+    assert m.shape == (81, 81)
+    assert m.dtype == np.uint8
+    assert m[40, 40] == 0  # the hole does not count ...
+    assert m[40, 40 + 19] == 1  # ... but for 1.5 px inside the rim
+    assert m[40, 40 + 18] == 0
+    assert m[0, 0] == 1
+    with pytest.raises(ValueError, match="inside_px"):
+        ring_template_mask(20.0, 81, inside_px=25.0)
 
 
 def test_subpixel_position_of_an_exact_copy() -> None:
@@ -68,23 +89,66 @@ def test_clean_a_is_accepted_and_accurate() -> None:
         found, error = _match_scene(random_top_scene(rng, "A"), rng)
         assert found.ok, found
         assert found.reason == ""
-        assert error < 0.15
-        assert found.score > 0.99
+        assert error < 0.05
+        assert found.score > 0.85
         assert found.anomaly_share == 0.0
+        assert found.refinement == "rim"
+        assert found.ncc_center_px is not None
 
 
-def test_clean_a_over_b_is_accepted_with_bounded_crescent_bias() -> None:
-    # B's floor showing through A's hole as a crescent pulls the match toward B by about a fifth of the
-    # offset (a known limit of matching one part's template in a two-part scene); the fine-centre servo
-    # still converges, as the pull vanishes with the offset.
+def test_clean_a_over_b_is_accepted_and_accurate() -> None:
+    # B's floor shows through A's hole as a crescent; the masked correlation is still pulled toward it
+    # (up to ~0.7 px), the rim refinement is not.
     rng = np.random.default_rng(3)
     for _ in range(4):
         scene = random_top_scene(rng, "A_in_B")
-        assert scene.a_center_px is not None
-        assert scene.b_center_px is not None
         found, error = _match_scene(scene, rng)
         assert found.ok, found
-        assert error < 0.25 * math.dist(scene.a_center_px, scene.b_center_px) + 0.2
+        assert error < 0.08
+        raw, raw_error = _match_scene(scene, rng, refine="none")
+        assert raw.refinement == ""
+        assert raw.center_px == raw.ncc_center_px
+        assert raw_error < 1.0
+
+
+def test_mask_halves_the_crescent_pull() -> None:
+    rng = np.random.default_rng(13)
+    masked, unmasked = [], []
+    for _ in range(3):
+        scene = random_top_scene(rng, "A_in_B")
+        masked.append(_match_scene(scene, rng, refine="none")[1])
+        unmasked.append(_match_scene(scene, rng, refine="none", mask=None)[1])
+    assert max(masked) < 0.7 * max(unmasked), (masked, unmasked)
+
+
+def test_simulator_frames_are_matched() -> None:
+    rng = np.random.default_rng(14)
+    for kind in ("A", "A_in_B"):
+        for _ in range(2):
+            frame = sim_top_frame(rng, kind)
+            assert frame.a_center_px is not None
+            around = frame.b_center_px if frame.b_center_px is not None else frame.a_center_px
+            found = match(frame.image, TEMPLATE, roi=_roi((around[0] - 9.1, around[1] + 4.4)))
+            assert found.ok, found
+            assert math.dist(found.center_px, frame.a_center_px) < 0.08
+
+
+def test_stained_matches_are_refused_or_accurate() -> None:
+    # The stain fault and big stains on A's inner rim, A alone and over B: 96 seeded cases, never
+    # accepted with an error over 1 px (the benchmark runs 600); random small stains mostly accepted.
+    rng = np.random.default_rng(15)
+    accepted_big = refused = 0
+    for kind in ("A", "A_in_B"):
+        for stains in ("rim", "edge"):
+            for _ in range(24):
+                found, error = _match_scene(random_top_scene(rng, kind, stains), rng)
+                accepted_big += found.ok and error > 1.0
+                refused += not found.ok
+    assert accepted_big == 0
+    assert refused >= 90
+    small = [_match_scene(random_top_scene(rng, "A_in_B", "few"), rng) for _ in range(12)]
+    assert sum(f.ok for f, _ in small) >= 8
+    assert all(e < 0.3 for f, e in small if f.ok)
 
 
 def test_far_stains_stay_accepted() -> None:
@@ -101,8 +165,8 @@ def test_stain_fault_is_refused() -> None:
         for _ in range(5):
             found, _ = _match_scene(random_top_scene(rng, kind, "rim"), rng)
             assert not found.ok, found
-            assert found.reason == "ambiguous"
-            assert found.anomaly_share > 0.006
+            assert found.reason in ("low_score", "ambiguous")
+            assert found.score < 0.7 or found.anomaly_share > 0.006
 
 
 def test_no_part_gives_low_score() -> None:
@@ -138,3 +202,10 @@ def test_bad_arguments() -> None:
         match(np.zeros((100, 100)), TEMPLATE)
     with pytest.raises(ValueError, match="flat"):
         match(np.zeros((100, 100)), np.ones((10, 10)))
+    image = render_top(TopScene((640.0, 512.0), None), np.random.default_rng(9))
+    with pytest.raises(ValueError, match="mask shape"):
+        match(image, TEMPLATE, roi=_roi((640.0, 512.0)), mask=np.ones((5, 5)))
+    with pytest.raises(ValueError, match="empty"):
+        match(image, TEMPLATE, roi=_roi((640.0, 512.0)), mask=np.zeros(TEMPLATE.shape))
+    with pytest.raises(ValueError, match="refine"):
+        match(image, TEMPLATE, roi=_roi((640.0, 512.0)), refine="yes")
