@@ -4,6 +4,7 @@ a z approach toward B with x-y not aligned is refused."""
 
 from __future__ import annotations
 
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -58,20 +59,14 @@ def test_no_command_sequence_releases_a_uncured_or_sinks_it_below_the_floor(seed
 
 
 @settings(max_examples=40, deadline=None)
-@given(seed=st.integers(1, 10_000), dz=st.floats(-1.7, -1.3))
+@given(seed=st.integers(1, 10_000), dz=st.floats(-1.7, -1.5))
 def test_a_z_approach_with_xy_off_is_refused(seed: int, dz: float) -> None:
-    """Straight down from A's start (3.6 mm beside B) into B's clearance zone: refused, nothing moves."""
+    """Straight down from A's start (3.6 mm beside B) to B's level: refused, and nothing moves."""
     clock = SimClock()
     cell = SimCell(SimConfig(), seed, clock)
     before = cell.devices.w4.target()
-    gap_before = cell.truth()["gap_um"]
-    try:
+    with pytest.raises(InterlockError, match="z_before_xy"):
         cell.devices.w4.move_to({"z": W4_START["z"] + dz})
-    except InterlockError as error:
-        assert error.code in ("z_before_xy", "soft_limit")
-        assert cell.devices.w4.target() == before
-    else:
-        # allowed only if A stays above B's clearance height (A beside B cannot hit it anyway)
-        clock.advance(3.0)
-        assert cell.truth()["collisions"] == 0
-        assert cell.truth()["gap_um"] <= gap_before
+    assert cell.devices.w4.target() == before
+    clock.advance(3.0)
+    assert cell.truth()["collisions"] == 0
