@@ -34,12 +34,12 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.ndimage import gaussian_filter1d
-from scipy.special import ndtr
 
 from perception.circle_fit import fit_circle_algebraic
 from perception.radial_edges import ray_profiles
 
-_INV_SQRT_2PI = 1.0 / math.sqrt(2.0 * math.pi)
+_TANH_SCALE = math.sqrt(2.0 / math.pi)
+_TANH_CUBIC = 0.044715
 # Parameter vector: A's centre offset from the sampling centre (u, v), radius, blur; B's likewise;
 # levels bright (A), near (B's side toward A) and far; illumination slope (u, v).
 _AU, _AV, _AR, _AS, _BU, _BV, _BR, _BS, _LA, _LN, _LF, _GU, _GV = range(13)
@@ -112,6 +112,30 @@ class TwoEdgeFit:
     n_rays: int
 
 
+def _edge(z: np.ndarray, derivative: bool) -> tuple[np.ndarray, np.ndarray]:
+    """The Gaussian edge profile Phi(z) and, if asked, its derivative, by the tanh approximation
+    0.5 (1 + tanh(sqrt(2 / pi) (z + 0.044715 z^3))): within 2e-4 of Phi, odd about 0 like it (so no
+    bias of the edge's position), and ~4x faster than scipy's ndtr with exp; the derivative is the
+    approximation's own, so the Jacobian stays exact for the model evaluated."""
+    z2 = z * z
+    u = z2 * _TANH_CUBIC
+    u += 1.0
+    u *= z
+    u *= _TANH_SCALE
+    t = np.tanh(u, out=u)
+    cdf = t + 1.0
+    cdf *= 0.5
+    if not derivative:
+        return cdf, cdf
+    pdf = t * t
+    np.subtract(1.0, pdf, out=pdf)
+    z2 *= 3.0 * _TANH_CUBIC
+    z2 += 1.0
+    pdf *= z2
+    pdf *= 0.5 * _TANH_SCALE
+    return cdf, pdf
+
+
 def _rho(eu: float, ev: float, radius: float, nu: np.ndarray, nv: np.ndarray) -> tuple[np.ndarray, ...]:
     """Distance along unit rays (nu, nv) from the origin to a circle centred at (eu, ev), and its partial
     derivatives with respect to eu, ev and the radius."""
@@ -134,8 +158,8 @@ class _Model:
 
     def residual(self, params: np.ndarray, jacobian: bool) -> tuple[np.ndarray, np.ndarray | None]:
         """The residual y - model (rays, samples) and, if asked, the model's Jacobian (13, rays * samples)
-        with respect to the parameters (Gauss-Newton steps solve J J^T dp = J res). Written for speed: per-ray factors
-        (rays, 1) are formed first, each full-size product once, in place."""
+        with respect to the parameters (Gauss-Newton steps solve J J^T dp = J res). Written for speed:
+        per-ray factors (rays, 1) first, each full-size product once, in place."""
         nu, nv, r, pol = self.nu, self.nv, self.r, self.pol
         p = [float(v) for v in params]  # Python floats keep the arrays float32
         rho_a, da_u, da_v, da_r = _rho(p[_AU], p[_AV], p[_AR], nu, nv)
@@ -144,13 +168,13 @@ class _Model:
         za *= pol / p[_AS]
         zb = r - rho_b
         zb *= pol / p[_BS]
-        alpha = ndtr(za)
+        alpha, pdf_a = _edge(za, jacobian)
         step_b = p[_LN] - p[_LF]
         if self.one_edge:
-            beta = np.zeros_like(zb)
+            beta, pdf_b = np.zeros_like(zb), np.zeros_like(zb)
             dark = np.full_like(zb, p[_LF])
         else:
-            beta = ndtr(zb)
+            beta, pdf_b = _edge(zb, jacobian)
             dark = beta * step_b
             dark += p[_LF]
         contrast = p[_LA] - dark  # (LA - D)
@@ -161,13 +185,10 @@ class _Model:
         if not jacobian:
             return res, None
         J = np.empty((_N_PARAMS, *res.shape), np.float32)
-        # d model / d rho_a = -pol g (LA - D) phi(za) / s_a.
-        amp_a = za * za
-        amp_a *= -0.5
-        np.exp(amp_a, out=amp_a)
+        # d model / d rho_a = -pol g (LA - D) pdf(za) / s_a.
+        amp_a = pdf_a
         amp_a *= contrast
-        ka = g * (_INV_SQRT_2PI / p[_AS])
-        amp_a *= ka
+        amp_a *= g * (1.0 / p[_AS])
         np.multiply(amp_a, -pol * da_u, out=J[_AU])
         np.multiply(amp_a, -pol * da_v, out=J[_AV])
         np.multiply(amp_a, -pol * da_r, out=J[_AR])
@@ -175,11 +196,9 @@ class _Model:
         J[_AS] *= -1.0
         shadow = 1.0 - alpha
         shadow *= g
-        amp_b = zb * zb
-        amp_b *= -0.5
-        np.exp(amp_b, out=amp_b)
+        amp_b = pdf_b
         amp_b *= shadow
-        amp_b *= step_b * _INV_SQRT_2PI / p[_BS]
+        amp_b *= step_b / p[_BS]
         np.multiply(amp_b, -pol * db_u, out=J[_BU])
         np.multiply(amp_b, -pol * db_v, out=J[_BV])
         np.multiply(amp_b, -pol * db_r, out=J[_BR])
@@ -294,7 +313,8 @@ def _clean_bright_side(
     """Rays whose bright side (past the first edge's blur) is at the bright part's level, which varies
     only smoothly around the circle (illumination): a stain on the part darkens the rays it covers."""
     side = x >= 2.5 * blur_a + 0.5
-    level = np.where(valid, np.nanmedian(np.where(valid[:, None], prof, 0.0)[:, side], axis=1), np.nan)
+    level = np.full(theta.shape, np.nan)
+    level[valid] = np.median(prof[valid][:, side], axis=1)
     if valid.sum() < 3:
         return valid
     A = np.column_stack([np.ones_like(theta), np.cos(theta), np.sin(theta)])

@@ -224,19 +224,35 @@ def _finish(
     """Pass 2 (derivative scale matched to the edge's blur, narrow window) from a first pass's circle,
     the occluding-edge model if a second edge is close, and the checks."""
     r_lo, r_hi = radius_range
+    if edge_model == "auto":
+        # A second edge close on the dark side? Then the model measures the circle, from this pass's on
+        # (the second pass would only re-measure the edge points the model replaces).
+        two = _second_edge(img, edges, inliers, circle, DERIVATIVE_SIGMA_PX)
+        if two is not None:
+            inlier_res = circle_residuals(edges.points_px[inliers], circle)
+            share = max(inlier_res.size / n_rays, two.n_rays / FIT_RAYS)
+            return _checked(origin, (*two.center_px, two.radius_px), inlier_res, share, radius_range,
+                            min_inlier_share, "occluding_edge")
     sigma2 = _matched_sigma_px(edges, inliers, circle[2], DERIVATIVE_SIGMA_PX)
     window2 = (max(r_lo, circle[2] - _PASS2_HALF_WINDOW_PX), min(r_hi, circle[2] + _PASS2_HALF_WINDOW_PX))
     # Pass 2 starts from pass 1's circle: the choice among candidates is made, only the measuring is redone.
     circle, inliers, edges = _measure_pass(img, (circle[0], circle[1]), window2, n_rays, pol, sigma2, rng, circle)
     inlier_res = circle_residuals(edges.points_px[inliers], circle)
-    model = "edge_peaks"
-    share = inlier_res.size / n_rays
-    if edge_model == "auto":
-        two = _second_edge(img, edges, inliers, circle, sigma2)
-        if two is not None:
-            circle, model = (two.center_px[0], two.center_px[1], two.radius_px), "occluding_edge"
-            # The rays the model explains: where the edge points followed the second edge, they count too.
-            share = max(share, two.n_rays / FIT_RAYS)
+    return _checked(origin, circle, inlier_res, inlier_res.size / n_rays, radius_range, min_inlier_share,
+                    "edge_peaks")
+
+
+def _checked(
+    origin: tuple[int, int],
+    circle: tuple[float, float, float],
+    inlier_res: np.ndarray,
+    share: float,
+    radius_range: tuple[float, float],
+    min_inlier_share: float,
+    model: str,
+) -> CircleFit:
+    """The CircleFit in full-image coordinates, once radius and inlier share pass their checks."""
+    r_lo, r_hi = radius_range
     cu, cv, radius = circle
     if not r_lo <= radius <= r_hi:
         raise PerceptionError("radius_out_of_range", f"fitted radius {radius:.2f} px outside {r_lo:.1f}-{r_hi:.1f} px")
