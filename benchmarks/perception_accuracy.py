@@ -1,10 +1,17 @@
-"""Accuracy and speed of `perception` against synthetic images with known truth.
+"""Accuracy and speed of `perception` against images with known truth, and the targets they must meet.
 
-Run from the repository root:  python benchmarks/perception_accuracy.py [--n 30] [--seed 1] [--quick]
+Run from the repository root:  python benchmarks/perception_accuracy.py [--quick] [--n 40] [--seed 1]
 
-The images come from tests/perception/synth.py, which renders the top view (C1) and the front/side views
-(C2, C3) the way the simulated cell does: same levels, sizes, blur, noise, light changes and stains.
-Prints a table and writes benchmarks/results/perception_accuracy.json.
+Images: tests/perception/synth.py renders the top view (C1) and the front/side views (C2, C3) as the
+simulated cell does (levels, sizes, blur, noise 5 grey levels = 2 % of full scale, light changes,
+stains) with exact Gaussian edges; tests/perception/sim_frames.py renders top views with the simulator's
+own renderer (devices.sim.views: smoothstep edges, vignetting, its noise, tilted parts). Each row is
+many seeded images; errors are against the truth the images were drawn from.
+
+Prints one summary table (measurement, n, mean, p95, max, time per call, target, met) in Markdown, to
+paste into the README (match rows: n cases, the statistics over the accepted ones, ok rates in the
+JSON), and writes it with the per-case details to benchmarks/results/perception_accuracy.json.
+Times are wall-clock medians on this machine (its load average is in the JSON's meta).
 """
 
 from __future__ import annotations
@@ -12,10 +19,12 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import platform
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -31,6 +40,7 @@ from perception.edges import measure_edge_angle  # noqa: E402
 from perception.errors import PerceptionError  # noqa: E402
 from perception.focus import FOCUS_METHODS, measure, peak  # noqa: E402
 from perception.matching import match, ring_template  # noqa: E402
+from tests.perception.sim_frames import random_sim_scene, render_sim  # noqa: E402
 from tests.perception.synth import (  # noqa: E402
     A_INNER_PX,
     TopScene,
@@ -42,114 +52,145 @@ from tests.perception.synth import (  # noqa: E402
     use_edge_model,
 )
 
-Row = dict[str, Any]
+
+@dataclass
+class Row:
+    """One line of the summary: a measurement's error statistics, its time per call and its target."""
+
+    measurement: str
+    unit: str
+    values: list[float]
+    times_s: list[float] = field(default_factory=list)
+    target: str = ""
+    met: bool | None = None
+    detail: dict[str, Any] = field(default_factory=dict)
+    n_cases: int | None = None  # cases run, when not every case gives a value (refused matches)
+
+    @property
+    def n(self) -> int:
+        return self.n_cases if self.n_cases is not None else len(self.values)
+
+    def stats(self) -> dict[str, float]:
+        v = np.asarray(self.values, dtype=float)
+        if v.size == 0:
+            return {"mean": math.nan, "p95": math.nan, "max": math.nan}
+        return {"mean": float(v.mean()), "p95": float(np.percentile(v, 95)), "max": float(v.max())}
+
+    def time_ms(self) -> float:
+        return 1000.0 * float(np.median(self.times_s)) if self.times_s else math.nan
 
 
-def _p95(values: list[float]) -> float:
-    return float(np.percentile(values, 95)) if values else math.nan
+def _timed(fn: Callable[[], Any]) -> tuple[Any, float]:
+    t0 = time.perf_counter()
+    out = fn()
+    return out, time.perf_counter() - t0
 
 
-def _round(x: Any) -> Any:
-    if isinstance(x, float):
-        return round(x, 5) if math.isfinite(x) else None
-    if isinstance(x, dict):
-        return {k: _round(v) for k, v in x.items()}
-    if isinstance(x, list):
-        return [_round(v) for v in x]
-    return x
+def _p95(values: Sequence[float]) -> float:
+    return float(np.percentile(values, 95)) if len(values) else math.nan
 
 
 # --- circles -------------------------------------------------------------------------------------------
 
-# name: (scene kind, stains, part whose centre is the truth, radius range px). Polarity "any", as the tree
-# calls it.
-CIRCLE_CASES: dict[str, tuple[str, str, str, tuple[float, float]]] = {
-    "A inner": ("A", "none", "a", (128.6, 157.1)),
-    "A outer": ("A", "none", "a", (410.0, 445.0)),
-    "A inner, random stains": ("A", "few", "a", (128.6, 157.1)),
-    "A inner, stain fault": ("A", "rim", "a", (128.6, 157.1)),
-    "B hole": ("B", "none", "b", (128.6, 157.1)),
-    "B counterbore": ("B", "none", "b", (420.0, 450.0)),
-    "A-in-B, A inner": ("A_in_B", "none", "a", (128.6, 157.1)),
-    "A-in-B, A outer": ("A_in_B", "none", "a", (415.0, 432.0)),
-    "A-in-B, A inner, stain fault": ("A_in_B", "rim", "a", (128.6, 157.1)),
+# name: (source, scene kind, stains, part whose centre is the truth, radius range px). Polarity "any", as
+# the tree calls it.
+CIRCLE_CASES: dict[str, tuple[str, str, str, str, tuple[float, float]]] = {
+    "A inner": ("synth", "A", "none", "a", (128.6, 157.1)),
+    "A outer": ("synth", "A", "none", "a", (410.0, 445.0)),
+    "B hole": ("synth", "B", "none", "b", (128.6, 157.1)),
+    "B counterbore": ("synth", "B", "none", "b", (420.0, 450.0)),
+    "A-in-B, A inner": ("synth", "A_in_B", "none", "a", (128.6, 157.1)),
+    "A-in-B, A outer": ("synth", "A_in_B", "none", "a", (415.0, 432.0)),
+    "sim: A inner": ("sim", "A", "none", "a", (128.6, 157.1)),
+    "sim: B hole": ("sim", "B", "none", "b", (128.6, 157.1)),
+    "sim: A-in-B, A inner": ("sim", "A_in_B", "none", "a", (128.6, 157.1)),
+    "sim: A-in-B, A outer": ("sim", "A_in_B", "none", "a", (415.0, 432.0)),
+    # Stained: random small stains, the stain fault (3-6 blobs of 60-150 um on A's inner rim, ~15-20 %
+    # of the rim) and big stains on up to 20 % of the rim.
+    "A inner, random stains": ("synth", "A", "few", "a", (128.6, 157.1)),
+    "A inner, stain fault": ("synth", "A", "rim", "a", (128.6, 157.1)),
+    "A inner, stains on <= 20 % of the rim": ("synth", "A", "edge", "a", (128.6, 157.1)),
+    "A-in-B, A inner, stain fault": ("synth", "A_in_B", "rim", "a", (128.6, 157.1)),
+    "A-in-B, A inner, stains on <= 20 % of the rim": ("synth", "A_in_B", "edge", "a", (128.6, 157.1)),
+    "sim: A-in-B, A inner, stain fault": ("sim", "A_in_B", "rim", "a", (128.6, 157.1)),
 }
 
 
-def bench_circles(rng: np.random.Generator, n: int) -> dict[str, Row]:
-    out: dict[str, Row] = {}
-    for name, (kind, stains, part, radius_range) in CIRCLE_CASES.items():
-        errors, shares, failures = [], [], 0
+def _top_image(rng: np.random.Generator, source: str, kind: str, stains: str, part: str) -> tuple[np.ndarray, Any]:
+    if source == "sim":
+        frame = render_sim(random_sim_scene(rng, kind, stains), rng)
+        return frame.image, frame.a_center_px if part == "a" else frame.b_center_px
+    scene = random_top_scene(rng, kind, stains)
+    return render_top(scene, rng), scene.a_center_px if part == "a" else scene.b_center_px
+
+
+def bench_circles(rng: np.random.Generator, n: int) -> list[Row]:
+    rows = []
+    for name, (source, kind, stains, part, radius_range) in CIRCLE_CASES.items():
+        row = Row(f"circle centre: {name}", "px", [])
+        row.target, limit = ("p95 <= 0.3 px", 0.3) if stains != "none" else ("p95 <= 0.1 px", 0.1)
+        failures, models = 0, {"edge_peaks": 0, "occluding_edge": 0}
         for _ in range(n):
-            scene = random_top_scene(rng, kind, stains)
-            truth = scene.a_center_px if part == "a" else scene.b_center_px
-            assert truth is not None
+            image, truth = _top_image(rng, source, kind, stains, part)
             try:
-                fit = measure_circle(render_top(scene, rng), radius_range)
+                fit, dt = _timed(lambda image=image, rr=radius_range: measure_circle(image, rr))
             except PerceptionError:
                 failures += 1
                 continue
-            errors.append(math.dist(fit.center_px, truth))
-            shares.append(fit.inlier_share)
-        out[name] = {
-            "n": n,
-            "failures": failures,
-            "center_err_p50_px": float(np.median(errors)) if errors else math.nan,
-            "center_err_p95_px": _p95(errors),
-            "center_err_max_px": max(errors) if errors else math.nan,
-            "inlier_share_mean": float(np.mean(shares)) if shares else math.nan,
-        }
-    return out
+            row.values.append(math.dist(fit.center_px, truth))
+            row.times_s.append(dt)
+            models[fit.model] += 1
+        row.met = failures == 0 and row.stats()["p95"] <= limit
+        row.detail = {"failures": failures, "models": models}
+        rows.append(row)
+    return rows
 
 
-def bench_circle_timing(rng: np.random.Generator, repeats: int) -> Row:
+def bench_circle_timing(rng: np.random.Generator, repeats: int) -> list[Row]:
+    """measure_circle on full 1280 x 1024 frames, the same frame repeatedly (after a warm-up)."""
     images = {
-        "A inner": (render_top(random_top_scene(rng, "A", "few"), rng), (128.6, 157.1)),
+        "A inner, random stains": (render_top(random_top_scene(rng, "A", "few"), rng), (128.6, 157.1)),
         "B counterbore": (render_top(random_top_scene(rng, "B"), rng), (420.0, 450.0)),
         "A-in-B, A inner": (render_top(random_top_scene(rng, "A_in_B"), rng), (128.6, 157.1)),
+        "A-in-B, A outer": (render_top(random_top_scene(rng, "A_in_B"), rng), (415.0, 432.0)),
     }
-    out: Row = {}
+    rows = []
     for name, (image, radius_range) in images.items():
         measure_circle(image, radius_range)  # warm-up
-        times = []
-        for _ in range(repeats):
-            t0 = time.perf_counter()
-            measure_circle(image, radius_range)
-            times.append(time.perf_counter() - t0)
-        out[name] = {"median_ms": 1000 * float(np.median(times)), "p90_ms": 1000 * float(np.percentile(times, 90))}
-    return out
+        times = [_timed(lambda image=image, rr=radius_range: measure_circle(image, rr))[1] for _ in range(repeats)]
+        row = Row(f"circle time, full frame: {name}", "ms", [1000.0 * t for t in times], times, "median <= 20 ms")
+        row.met = row.time_ms() <= 20.0
+        # The fastest run is what the code costs on an idle core; the median includes the machine's load.
+        row.detail = {"min_ms": 1000.0 * min(times), "load_average_1min": os.getloadavg()[0]}
+        rows.append(row)
+    return rows
 
 
 # --- edges ---------------------------------------------------------------------------------------------
 
 
-def bench_edges(rng: np.random.Generator, n: int) -> dict[str, Row]:
-    out: dict[str, Row] = {}
+def bench_edges(rng: np.random.Generator, n: int) -> list[Row]:
+    rows = []
     for model in ("gaussian", "smoothstep"):
         use_edge_model(model)
-        angle_err, offset_err, times = [], [], []
+        row = Row(f"edge angle, +-3 deg silhouette ({model} edge)", "deg", [], target="(no target)")
+        offsets = []
         for _ in range(n):
             scene = random_side_scene(rng)
             image = render_side(scene, rng)
-            t0 = time.perf_counter()
-            fit = measure_edge_angle(image)
-            times.append(time.perf_counter() - t0)
-            angle_err.append(abs(fit.angle_deg - scene.angle_deg))
-            offset_err.append(abs(fit.offset_px - scene.v_at_center_px))
-        out[f"{model} edge profile"] = {
-            "n": n,
-            "angle_err_p95_deg": _p95(angle_err),
-            "angle_err_max_deg": max(angle_err),
-            "offset_err_p95_px": _p95(offset_err),
-            "median_ms": 1000 * float(np.median(times)),
-        }
+            fit, dt = _timed(lambda image=image: measure_edge_angle(image))
+            row.values.append(abs(fit.angle_deg - scene.angle_deg))
+            row.times_s.append(dt)
+            offsets.append(abs(fit.offset_px - scene.v_at_center_px))
+        row.detail = {"offset_err_p95_px": _p95(offsets)}
+        rows.append(row)
     use_edge_model("gaussian")
-    return out
+    return rows
 
 
 # --- focus ---------------------------------------------------------------------------------------------
 
-FOCUS_ROI = (300, 250, 980, 770)
+SWEEP_UM = np.arange(-60.0, 60.1, 10.0)  # a 10 um sweep over +-60 um around the guess
 
 
 def _sim_blur_px(dz_um: float) -> float:
@@ -158,53 +199,52 @@ def _sim_blur_px(dz_um: float) -> float:
     return 0.5 + (a / 20.0) ** 2 if a <= 20.0 else 1.5 + 0.08 * (a - 20.0)
 
 
-def _sweep(rng: np.random.Generator, zs: np.ndarray, z_focus_mm: float) -> dict[str, list[float]]:
-    scores: dict[str, list[float]] = {m: [] for m in FOCUS_METHODS}
-    for z in zs:
-        d = random_disturbance(rng)
-        scene = TopScene(
-            (640.3, 511.2),
-            None,
-            blur_a_px=_sim_blur_px((z - z_focus_mm) * 1000.0),
-            light_gain=d.light_gain,
-            illumination=d.illumination,
-        )
-        image = render_top(scene, rng, roi=FOCUS_ROI)
-        for m in FOCUS_METHODS:
-            scores[m].append(measure(image, m))
-    return scores
+def _sweep_frames(rng: np.random.Generator, scene_kind: str, true_um: float) -> list[np.ndarray]:
+    """The frames of one sweep, every second pixel as the tree scores them (640 x 512)."""
+    frames = []
+    centre = (640.0 + rng.uniform(-60, 60), 512.0 + rng.uniform(-60, 60))
+    sim_scene = random_sim_scene(rng, scene_kind[4:]) if scene_kind.startswith("sim") else None
+    for z in SWEEP_UM:
+        if sim_scene is not None:
+            image = render_sim(sim_scene, rng, dz_um=float(z - true_um)).image
+        else:
+            d = random_disturbance(rng)
+            blur = _sim_blur_px(z - true_um)
+            a, b = (centre, None) if scene_kind == "A" else (None, centre)
+            scene = TopScene(a, b, blur_a_px=blur, blur_b_px=blur, light_gain=d.light_gain, illumination=d.illumination)
+            image = render_top(scene, rng)
+        frames.append(np.ascontiguousarray(image[::2, ::2]))
+    return frames
 
 
-def bench_focus(rng: np.random.Generator, n: int) -> dict[str, Row]:
-    """Two passes as behaviors.focus.Autofocus runs them: +-0.1 mm at 20 um, then +-1.5 steps at 5 um."""
-    coarse_err: dict[str, list[float]] = {m: [] for m in FOCUS_METHODS}
-    fine_err: dict[str, list[float]] = {m: [] for m in FOCUS_METHODS}
-    signif: dict[str, list[float]] = {m: [] for m in FOCUS_METHODS}
-    step = 0.02
-    for _ in range(n):
-        z_focus = float(rng.uniform(-0.01, 0.01))
-        zs = np.arange(-0.1, 0.1 + 1e-9, step)
-        coarse = _sweep(rng, zs, z_focus)
+def bench_focus(rng: np.random.Generator, n: int) -> list[Row]:
+    """Peak of a 10 um sweep vs the true focal plane (uniform within a step of the grid), per method,
+    over A alone and B alone (synthetic and simulator frames)."""
+    errors: dict[str, list[float]] = {m: [] for m in FOCUS_METHODS}
+    times: dict[str, list[float]] = {m: [] for m in FOCUS_METHODS}
+    per_scene: dict[str, dict[str, float]] = {m: {} for m in FOCUS_METHODS}
+    for scene_kind in ("A", "B", "sim A", "sim B"):
+        scene_err: dict[str, list[float]] = {m: [] for m in FOCUS_METHODS}
+        for _ in range(n):
+            true_um = float(rng.uniform(-5.0, 5.0))
+            frames = _sweep_frames(rng, scene_kind, true_um)
+            for m in FOCUS_METHODS:
+                scores = []
+                for f in frames:
+                    s, dt = _timed(lambda f=f, m=m: measure(f, m))
+                    scores.append(s)
+                    times[m].append(dt)
+                scene_err[m].append(abs(peak(SWEEP_UM, np.array(scores)).z_mm - true_um))
         for m in FOCUS_METHODS:
-            found = peak(zs, np.array(coarse[m]))
-            coarse_err[m].append(abs(found.z_mm - z_focus) * 1000.0)
-            signif[m].append(found.significance)
-        # The fine pass is run around tenengrad's coarse peak (the tree's default method) for all methods.
-        zc = peak(zs, np.array(coarse["tenengrad"])).z_mm
-        zf = np.arange(zc - 1.5 * step, zc + 1.5 * step + 1e-9, step / 4)
-        fine = _sweep(rng, zf, z_focus)
-        for m in FOCUS_METHODS:
-            fine_err[m].append(abs(peak(zf, np.array(fine[m])).z_mm - z_focus) * 1000.0)
-    return {
-        m: {
-            "n": n,
-            "coarse_err_p95_um": _p95(coarse_err[m]),
-            "fine_err_p95_um": _p95(fine_err[m]),
-            "fine_err_max_um": max(fine_err[m]),
-            "coarse_significance_median": float(np.median(signif[m])),
-        }
-        for m in FOCUS_METHODS
-    }
+            errors[m] += scene_err[m]
+            per_scene[m][scene_kind] = max(scene_err[m])
+    rows = []
+    for m in FOCUS_METHODS:
+        row = Row(f"focus peak, 10 um sweep: {m}", "um", errors[m], times[m], "max <= 2 um; a few ms/frame")
+        row.met = row.stats()["max"] <= 2.0
+        row.detail = {"max_um_by_scene": per_scene[m], "frame": "640x512 (every second pixel of 1280x1024)"}
+        rows.append(row)
+    return rows
 
 
 # --- matching ------------------------------------------------------------------------------------------
@@ -214,88 +254,119 @@ TEMPLATE = ring_template(A_INNER_PX, A_INNER_PX + 60, TEMPLATE_SIZE)
 SEARCH_HALF_PX = (TEMPLATE_SIZE - 1) / 2 + 60
 
 
-def _match(scene: TopScene, image: np.ndarray, rng: np.random.Generator) -> tuple[Any, float]:
-    assert scene.a_center_px is not None
-    c = scene.b_center_px if scene.b_center_px is not None else scene.a_center_px
-    cu, cv = c[0] + rng.uniform(-20, 20), c[1] + rng.uniform(-20, 20)
+def _search_roi(around: tuple[float, float], rng: np.random.Generator) -> tuple[int, int, int, int]:
+    # As the tree: +-60 px around B's centre as measured (here: the truth +-20 px).
+    cu, cv = around[0] + rng.uniform(-20, 20), around[1] + rng.uniform(-20, 20)
     h = SEARCH_HALF_PX
-    found = match(image, TEMPLATE, roi=(int(cu - h), int(cv - h), int(cu + h) + 1, int(cv + h) + 1))
-    return found, math.dist(found.center_px, scene.a_center_px)
+    return (int(cu - h), int(cv - h), int(cu + h) + 1, int(cv + h) + 1)
 
 
-def bench_matching(rng: np.random.Generator, n: int) -> dict[str, Row]:
-    out: dict[str, Row] = {}
-    for name, kind, stains in (
-        ("A alone, clean", "A", "none"),
-        ("A over B, clean", "A_in_B", "none"),
-        ("A over B, far stains", "A_in_B", "far"),
-        ("A over B, random stains", "A_in_B", "few"),
-        ("A alone, stain fault", "A", "rim"),
-        ("A over B, stain fault", "A_in_B", "rim"),
-    ):
-        err_all, err_ok, err_small_offset, stain_err = [], [], [], []
-        n_ok = accepted_big = 0
-        reasons: dict[str, int] = {}
+def _match_case(rng: np.random.Generator, source: str, kind: str, stains: str) -> tuple[Any, float, float]:
+    """(Match, error px, seconds) of one seeded case; only the search region is rendered for synth."""
+    if source == "sim":
+        frame = render_sim(random_sim_scene(rng, kind, stains), rng)
+        assert frame.a_center_px is not None
+        around = frame.b_center_px or frame.a_center_px
+        found, dt = _timed(lambda: match(frame.image, TEMPLATE, roi=_search_roi(around, rng)))
+        return found, math.dist(found.center_px, frame.a_center_px), dt
+    scene = random_top_scene(rng, kind, stains)
+    assert scene.a_center_px is not None
+    around = scene.b_center_px or scene.a_center_px
+    roi = _search_roi(around, rng)
+    window = render_top(scene, rng, roi=roi)
+    found, dt = _timed(lambda: match(window, TEMPLATE))
+    truth = (scene.a_center_px[0] - roi[0], scene.a_center_px[1] - roi[1])
+    return found, math.dist(found.center_px, truth), dt
+
+
+MATCH_CASES: dict[str, tuple[str, str, str]] = {
+    "A alone, clean": ("synth", "A", "none"),
+    "A over B, clean": ("synth", "A_in_B", "none"),
+    "sim: A alone, clean": ("sim", "A", "none"),
+    "sim: A over B, clean": ("sim", "A_in_B", "none"),
+    "A over B, stains >= 60 um from the rims": ("synth", "A_in_B", "far"),
+    "A alone, random small stains": ("synth", "A", "few"),
+    "A over B, random small stains": ("synth", "A_in_B", "few"),
+}
+# The stained cases that must never be accepted with an error over 1 px: 4 x this many in all.
+STAINED_CASES = {
+    "stain fault, A alone": ("synth", "A", "rim"),
+    "stain fault, A over B": ("synth", "A_in_B", "rim"),
+    "stains on <= 20 % of the rim, A alone": ("synth", "A", "edge"),
+    "stains on <= 20 % of the rim, A over B": ("synth", "A_in_B", "edge"),
+}
+
+
+def bench_matching(rng: np.random.Generator, n: int, n_stained: int) -> list[Row]:
+    rows = []
+    for name, (source, kind, stains) in MATCH_CASES.items():
+        errors, times, reasons, refinements = [], [], {}, {}
         for _ in range(n):
-            scene = random_top_scene(rng, kind, stains)
-            found, err = _match(scene, render_top(scene, rng), rng)
-            err_all.append(err)
+            found, err, dt = _match_case(rng, source, kind, stains)
+            times.append(dt)
             reasons[found.reason or "ok"] = reasons.get(found.reason or "ok", 0) + 1
             if found.ok:
-                n_ok += 1
-                err_ok.append(err)
-                accepted_big += err > 1.0
-            a, b = scene.a_center_px, scene.b_center_px
-            if a is not None and b is not None and math.dist(a, b) <= 1.0:
-                err_small_offset.append(err)
-            if scene.stains:
-                # The same frame without its stains: the part of the error that the stains cause.
-                clean_scene = TopScene(**{**scene.__dict__, "stains": ()})
-                clean, _ = _match(clean_scene, render_top(clean_scene, rng), rng)
-                stain_err.append(math.dist(found.center_px, clean.center_px))
-        row: Row = {
-            "n": n,
-            "ok_rate": n_ok / n,
-            "refused_rate": 1.0 - n_ok / n,
-            "reasons": reasons,
-            "err_p95_all_px": _p95(err_all),
-            "err_max_all_px": max(err_all),
-            "err_p95_accepted_px": _p95(err_ok),
-            "accepted_err_gt_1px": accepted_big,
-        }
-        if err_small_offset:
-            row["err_p95_offset_le_1px"] = _p95(err_small_offset)
-        if stain_err:
-            row["stain_err_max_px"] = max(stain_err)
-        out[name] = row
-    return out
+                errors.append(err)
+                how = found.refinement or "none"
+                refinements[how] = refinements.get(how, 0) + 1
+        ok_rate = len(errors) / n
+        row = Row(f"match, accepted error: {name}", "px", errors, times, n_cases=n)
+        if stains == "none":
+            row.target, row.met = "all ok, p95 <= 0.1 px", ok_rate == 1.0 and row.stats()["p95"] <= 0.1
+        else:
+            row.target = "mostly ok, never > 1 px"
+            row.met = ok_rate >= 0.75 and all(e <= 1.0 for e in errors)
+        row.detail = {"n": n, "ok_rate": ok_rate, "reasons": reasons, "refinement": refinements}
+        rows.append(row)
+    accepted, big, total, times = [], 0, 0, []
+    by_case: dict[str, dict[str, Any]] = {}
+    for name, (source, kind, stains) in STAINED_CASES.items():
+        reasons: dict[str, int] = {}
+        for _ in range(n_stained):
+            found, err, dt = _match_case(rng, source, kind, stains)
+            total += 1
+            times.append(dt)
+            reasons[found.reason or "ok"] = reasons.get(found.reason or "ok", 0) + 1
+            if found.ok:
+                accepted.append(err)
+                big += err > 1.0
+        by_case[name] = reasons
+    row = Row("match, stain fault + big rim stains: accepted error", "px", accepted, times,
+              "0 of >= 500 accepted > 1 px", n_cases=total)
+    row.met = big == 0 and total >= 500
+    row.detail = {"n": total, "accepted": len(accepted), "accepted_err_gt_1px": big, "reasons": by_case}
+    rows.append(row)
+    return rows
 
 
 # --- calibration and attitude --------------------------------------------------------------------------
 
 
-def bench_calibration(rng: np.random.Generator, n: int) -> dict[str, Row]:
+def bench_calibration(rng: np.random.Generator, seeds: int) -> list[Row]:
     k = 400.0  # px/mm: 2.5 um/px
-    out: dict[str, Row] = {}
-    for noise_px in (0.0, 0.1):
-        worst, iters = [], []
-        for i in range(n):
+    rows = []
+    for n_points, noise_px, target, limit_key, limit in (
+        (8, 0.0, "max <= 0.001 deg", "max", 0.001),
+        (8, 0.1, "p95 <= 0.05 deg", "p95", 0.05),
+        (12, 0.1, "p95 <= 0.05 deg", "p95", 0.05),
+    ):
+        row = Row(f"telecentric beta, {n_points} points, noise {noise_px} px", "deg", [], target=target)
+        iterations = []
+        for i in range(seeds):
             beta = [(0.92, 0.048, -1.13), (0.16, 1.15, 0.95)][i % 2] if i < 2 else tuple(rng.uniform(-2, 2, 3))
-            world = rng.uniform(-1.0, 1.0, (12, 3)) + np.array([57.3, -44.5, -30.4])
-            image = project_telecentric(world, beta, (-57.0, 30.0), k) + rng.normal(0.0, noise_px, (12, 2))
-            cal = calibrate_telecentric(world, image, k)
-            worst.append(float(np.max(np.abs(np.subtract(cal.beta_deg, beta)))))
-            iters.append(cal.iterations)
-        out[f"12 points, noise {noise_px} px"] = {
-            "n": n,
-            "beta_err_p95_deg": _p95(worst),
-            "beta_err_max_deg": max(worst),
-            "iterations_median": float(np.median(iters)),
-        }
-    return out
+            world = rng.uniform(-1.0, 1.0, (n_points, 3)) + np.array([57.3, -44.5, -30.4])
+            image = project_telecentric(world, beta, (-57.0, 30.0), k) + rng.normal(0.0, noise_px, (n_points, 2))
+            cal, dt = _timed(lambda world=world, image=image: calibrate_telecentric(world, image, k))
+            row.values.append(float(np.max(np.abs(np.subtract(cal.beta_deg, beta)))))
+            row.times_s.append(dt)
+            iterations.append(cal.iterations)
+        row.met = row.stats()[limit_key] <= limit
+        row.detail = {"seeds": seeds, "iterations_median": float(np.median(iterations))}
+        rows.append(row)
+    return rows
 
 
-def bench_attitude() -> Row:
+def bench_attitude() -> list[Row]:
     """The paper's worked example (section V.A): sensitivity of (phi_x, phi_y) to 1 um point errors."""
     pts = [np.array(p) for p in ((59.432, -45.517, -30.458), (57.307, -43.392, -30.461), (55.182, -45.517, -30.318))]
     eye = np.eye(3)
@@ -304,78 +375,122 @@ def bench_attitude() -> Row:
         return np.array(view_attitudes_deg(normal_from_points(*ps), eye, eye))
 
     base = att(pts)
-    out: Row = {"phi_deg": base.tolist()}
-    for axis, label in ((2, "z"), (0, "x")):
+    rows = []
+    for axis, label, target, limit in ((2, "z (height)", "P1, P3 ~0.013 deg (paper)", None),
+                                       (0, "x", "<= 0.001 deg (paper)", 0.001)):
+        per_point = []
         for i in range(3):
             moved = [p.copy() for p in pts]
             moved[i][axis] += 0.001
-            out[f"dphi_max_deg per um in {label} of P{i + 1}"] = float(np.abs(att(moved) - base).max())
-    return out
+            per_point.append(float(np.abs(att(moved) - base).max()))
+        row = Row(f"attitude, paper's example: dphi per 1 um in {label} of P1..P3", "deg", per_point, target=target)
+        row.met = max(per_point) <= limit if limit is not None else abs(per_point[0] - 0.013) < 0.001
+        row.detail = {"per_point_deg": per_point, "phi_deg": base.tolist()}
+        rows.append(row)
+    return rows
 
 
-# --- main ----------------------------------------------------------------------------------------------
+# --- output --------------------------------------------------------------------------------------------
 
 
-def _print_table(title: str, rows: dict[str, Row]) -> None:
-    print(f"\n{title}")
-    keys: list[str] = []
-    for row in rows.values():
-        keys += [k for k in row if k not in keys and not isinstance(row[k], dict)]
-    name_w = max(len(n) for n in rows) + 1
-    widths = [max(len(k), 8) for k in keys]
-    print(" " * name_w + " ".join(f"{k:>{w}}" for k, w in zip(keys, widths, strict=True)))
-    for name, row in rows.items():
-        cells = []
-        for k, w in zip(keys, widths, strict=True):
-            v = row.get(k, "")
-            cells.append(f"{v:{w}.4f}" if isinstance(v, float) else f"{v!s:>{w}}")
-        print(f"{name:<{name_w}}" + " ".join(cells))
-    for name, row in rows.items():
-        for k, v in row.items():
-            if isinstance(v, dict):
-                print(f"  {name}: {k} = {v}")
+def _fmt(x: float) -> str:
+    if not math.isfinite(x):
+        return "-"
+    if x == 0.0:
+        return "0"
+    return f"{x:.4f}" if abs(x) >= 1e-3 else f"{x:.1e}"
+
+
+def markdown_table(rows: list[Row]) -> str:
+    lines = [
+        "| measurement | unit | n | mean | p95 | max | time/call ms | target | met |",
+        "| --- | --- | ---: | ---: | ---: | ---: | ---: | --- | --- |",
+    ]
+    for r in rows:
+        st = r.stats()
+        met = "" if r.met is None else ("yes" if r.met else "**no**")
+        t = r.time_ms()
+        lines.append(
+            f"| {r.measurement} | {r.unit} | {r.n} | {_fmt(st['mean'])} | {_fmt(st['p95'])} | "
+            f"{_fmt(st['max'])} | {f'{t:.2f}' if math.isfinite(t) else '-'} | {r.target} | {met} |"
+        )
+    return "\n".join(lines)
+
+
+def _clean(x: Any) -> Any:
+    if isinstance(x, float | np.floating):
+        return round(float(x), 6) if math.isfinite(float(x)) else None
+    if isinstance(x, dict):
+        return {str(k): _clean(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_clean(v) for v in x]
+    if isinstance(x, np.integer):
+        return int(x)
+    return x
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--n", type=int, default=30, help="random images (or trials) per case")
+    parser.add_argument("--n", type=int, default=40, help="seeded images per case")
     parser.add_argument("--seed", type=int, default=1)
-    parser.add_argument("--quick", action="store_true", help="a few images per case (smoke run)")
+    parser.add_argument("--quick", action="store_true", help="a few images per case (smoke run, minutes -> s)")
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "perception_accuracy.json")
     args = parser.parse_args(argv)
-    n = 6 if args.quick else args.n
+    n = 4 if args.quick else args.n
+    n_stained = 8 if args.quick else 150  # per stained case, 4 cases: >= 500 in a full run
+    seeds = 20 if args.quick else 200
     rng = np.random.default_rng(args.seed)
     t0 = time.perf_counter()
-    sections: list[tuple[str, Callable[[], Any]]] = [
-        ("circles: centre error (px), polarity any", lambda: bench_circles(rng, n)),
-        ("circles: time per full 1280x1024 frame", lambda: bench_circle_timing(rng, 10 if args.quick else 30)),
-        ("edges: angle error (deg), +-3 deg silhouettes", lambda: bench_edges(rng, n)),
-        ("focus: peak error (um), sim defocus model", lambda: bench_focus(rng, max(4, n // 3))),
-        ("matching: A's inner circle vs ring_template, +-60 px search", lambda: bench_matching(rng, n)),
-        ("calibration: telecentric LM, beta error (deg)", lambda: bench_calibration(rng, n)),
+    sections: list[tuple[str, Callable[[], list[Row]]]] = [
+        ("circles", lambda: bench_circles(rng, n)),
+        ("circle timing", lambda: bench_circle_timing(rng, 10 if args.quick else 30)),
+        ("focus", lambda: bench_focus(rng, 2 if args.quick else max(6, n // 4))),
+        ("matching", lambda: bench_matching(rng, n, n_stained)),
+        ("edges", lambda: bench_edges(rng, n)),
+        ("calibration", lambda: bench_calibration(rng, seeds)),
+        ("attitude", bench_attitude),
     ]
-    results: dict[str, Any] = {}
+    rows: list[Row] = []
     for title, fn in sections:
-        rows = fn()
-        results[title] = rows
-        _print_table(title, rows)
-    results["attitude: paper's worked example"] = bench_attitude()
-    print("\nattitude: paper's worked example (identity camera rotations)")
-    for k, v in _round(results["attitude: paper's worked example"]).items():
-        print(f"  {k}: {v}")
-    results["meta"] = {
-        "n_per_case": n,
-        "seed": args.seed,
-        "wall_s": time.perf_counter() - t0,
-        "python": platform.python_version(),
-        "machine": platform.machine(),
+        t1 = time.perf_counter()
+        section_rows = fn()
+        rows += section_rows
+        print(f"{title}: {len(section_rows)} rows, {time.perf_counter() - t1:.0f} s", file=sys.stderr)
+    table = markdown_table(rows)
+    print(table)
+    wall = time.perf_counter() - t0
+    results = {
+        "table_markdown": table,
+        "rows": [
+            {
+                "measurement": r.measurement,
+                "unit": r.unit,
+                "n": r.n,
+                "n_values": len(r.values),
+                **r.stats(),
+                "time_per_call_ms": r.time_ms(),
+                "target": r.target,
+                "met": r.met,
+                "detail": r.detail,
+            }
+            for r in rows
+        ],
+        "meta": {
+            "n_per_case": n,
+            "quick": args.quick,
+            "seed": args.seed,
+            "wall_s": wall,
+            "load_average_1min": os.getloadavg()[0] if hasattr(os, "getloadavg") else None,
+            "cpus": os.cpu_count(),
+            "python": platform.python_version(),
+            "machine": platform.machine(),
+        },
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(_round(results), indent=1) + "\n")
-    print(
-        f"\nwrote {args.out.relative_to(ROOT) if args.out.is_relative_to(ROOT) else args.out}"
-        f" ({results['meta']['wall_s']:.0f} s)"
-    )
+    args.out.write_text(json.dumps(_clean(results), indent=1) + "\n")
+    shown = args.out.relative_to(ROOT) if args.out.is_relative_to(ROOT) else args.out
+    unmet = [r.measurement for r in rows if r.met is False]
+    print(f"\nwrote {shown} ({wall:.0f} s); targets not met: {', '.join(unmet) if unmet else 'none'}")
     return 0
 
 
