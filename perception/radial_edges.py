@@ -12,6 +12,7 @@ import cv2
 import numpy as np
 from scipy.ndimage import gaussian_filter1d
 
+from perception.errors import PerceptionError
 from perception.subpixel import gaussian_offset
 
 # Radial sampling step along a ray, px: two samples per pixel keep the bilinear profile smooth.
@@ -89,6 +90,8 @@ def ray_profiles(
     """Ray-averaged intensity profiles (n_rays, len(radii)) and the rays' angles (rad); a ray leaving the
     image is all NaN. Each ray averages sub-rays about `SUB_RAY_SPACING_PX` apart at ``r_edge_px`` (at
     most ``max_per_ray`` of them)."""
+    if radii.size == 0 or n_rays < 1:
+        return np.full((max(n_rays, 0), radii.size), np.nan, np.float32), np.zeros(max(n_rays, 0))
     per_ray = max(1, min(MAX_SUB_RAYS, math.ceil(2.0 * math.pi * r_edge_px / SUB_RAY_SPACING_PX)) // n_rays)
     if max_per_ray is not None:
         per_ray = max(1, min(per_ray, max_per_ray))
@@ -118,8 +121,13 @@ def ray_edge_candidates(
 
     ``img`` is float32. ``polarity`` +1 keeps edges that get brighter outward (dark inside), -1 the
     opposite, 0 picks whichever is stronger over all rays. Each candidate is a local maximum of the
-    derivative of the ray profile, located by Gaussian interpolation.
+    derivative of the ray profile, located by Gaussian interpolation. Raises PerceptionError
+    "radius_out_of_range" for an empty radius window (r_hi_px < r_lo_px, e.g. a pass whose previous
+    circle came out far off the expected radius).
     """
+    if not r_lo_px <= r_hi_px:
+        raise PerceptionError("radius_out_of_range",
+                              f"empty radius window {r_lo_px:.1f}-{r_hi_px:.1f} px (a previous fit went astray)")
     pad = 4.0 * derivative_sigma_px + 1.0
     lo = max(r_lo_px - pad, 0.5)
     radii = np.arange(lo, r_hi_px + pad + RAY_STEP_PX / 2, RAY_STEP_PX)

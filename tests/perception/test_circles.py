@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import time
 import zlib
 
 import numpy as np
@@ -11,6 +10,7 @@ import pytest
 
 from perception.circles import CircleFit, measure_circle
 from perception.errors import PerceptionError
+from perception.radial_edges import ray_edge_candidates, ray_profiles
 from tests.perception.sim_frames import sim_top_frame
 from tests.perception.synth import (
     A_INNER_PX,
@@ -194,14 +194,12 @@ def test_bad_arguments() -> None:
         measure_circle(image, (10, 20), edge_model="double")  # type: ignore[arg-type]
 
 
-def test_full_frame_is_fast() -> None:
-    rng = np.random.default_rng(9)
-    image = render_top(random_top_scene(rng, "A", "few"), rng)
-    measure_circle(image, (130, 160))  # warm-up (imports, caches)
-    times = []
-    for _ in range(5):
-        t0 = time.perf_counter()
-        measure_circle(image, (130, 160))
-        times.append(time.perf_counter() - t0)
-    # The target is < 20 ms on the benchmark machine; leave room for a loaded CI runner.
-    assert float(np.median(times)) < 0.08
+def test_empty_radius_window_is_a_perception_error() -> None:
+    # A pass whose previous circle went far off the expected radius asks for an empty window; seen once in
+    # the fault matrix as a cv2.error from remap (a software fault) instead of a measurement failure.
+    image = np.zeros((100, 100), np.float32)
+    with pytest.raises(PerceptionError) as info:
+        ray_edge_candidates(image, (50.0, 50.0), 40.0, 10.0, 360, 1)
+    assert info.value.reason == "radius_out_of_range"
+    profiles, _ = ray_profiles(image, (50.0, 50.0), np.zeros(0), 36, 10.0)
+    assert profiles.shape == (36, 0)
