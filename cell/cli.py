@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import math
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -33,7 +34,23 @@ class UsageError(Exception):
 
 
 def _print_json(obj: Any) -> None:
-    sys.stdout.write(json.dumps(obj, indent=2, default=str) + "\n")
+    """One strict JSON object on stdout: NaN and +-inf (JSON has no literal for them) are printed as null."""
+    try:
+        text = json.dumps(obj, indent=2, default=str, allow_nan=False)
+    except ValueError:
+        text = json.dumps(_finite(obj), indent=2, default=str, allow_nan=False)
+    sys.stdout.write(text + "\n")
+
+
+def _finite(obj: Any) -> Any:
+    """A copy of `obj` with every non-finite float replaced by None."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {key: _finite(value) for key, value in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_finite(value) for value in obj]
+    return obj
 
 
 def _pause_spec(text: str) -> tuple[float, float]:
@@ -91,7 +108,7 @@ def _cmd_replay(args: argparse.Namespace) -> int:
     if args.at_time is not None:
         # the last tick at or before that sim time
         at_tick = 0
-        for payload in contents.payloads("/tree/tick"):
+        for payload in contents.payloads("/tree/tick"):  # read_log kept only ticks with these fields
             if payload["sim_time_ns"] > args.at_time * 1e9:
                 break
             at_tick = int(payload["tick"])

@@ -3,6 +3,9 @@
 Everything is derived from the messages so that a log without its `/run/summary` (a crash) still
 gets an analysis: outcome "incomplete", ticks counted, stage times from `/stage` pairs, and the
 last failure as the best guess of where it went wrong.
+
+The payloads come from `logs.reader.read_log`, which keeps only those that match their topic's schema,
+so the fields read here have the types the schemas say; messages it dropped are in `problems`.
 """
 
 from __future__ import annotations
@@ -77,10 +80,12 @@ def _reason_chain(contents: LogContents, failure: dict[str, Any]) -> list[str]:
         by_id = {n["id"]: n for n in structure.get("nodes", [])}
         visited = {n["id"]: n for n in (tick_payload or {}).get("nodes", [])}
         node = by_id.get(failure.get("leaf_id", ""))
+        climbed: set[str] = set()
         while node is not None and node.get("parent") is not None:
             node = by_id.get(node["parent"])
-            if node is None:
-                break
+            if node is None or node["id"] in climbed:
+                break  # a parent missing, or a malformed structure whose parents go round in a cycle
+            climbed.add(node["id"])
             seen = visited.get(node["id"])
             if seen is None or seen.get("status") != "FAILURE":
                 break  # the failure stopped here: this ancestor absorbed it
@@ -107,7 +112,8 @@ def analyse(contents: LogContents) -> dict[str, Any]:
     Keys: outcome ("success" | "failed" | "aborted", or "incomplete" when the log has no
     /run/summary), reason, failed_leaf, ticks (counted /tree/tick messages), sim_time_s,
     wall_time_s, stages (sim s per stage), open_stages, paper_stages, paper_total_s, measured,
-    truth, failures, retries, reason_chain, truncated, problems, topics.
+    truth, failures, retries, reason_chain, truncated, problems, dropped (per topic: the count of
+    messages the reader dropped as unusable and the first reason), topics.
     """
     ticks = contents.payloads("/tree/tick")
     summary = contents.last("/run/summary")
@@ -130,7 +136,10 @@ def analyse(contents: LogContents) -> dict[str, Any]:
     else:
         outcome = "incomplete"
         ended = "the file is truncated" if contents.truncated else "the file was finished"
-        reason = f"no /run/summary in the log ({ended}): the run did not complete"
+        if "/run/summary" in contents.dropped:
+            reason = "the log's /run/summary is unusable (see problems): analysed from the other messages"
+        else:
+            reason = f"no /run/summary in the log ({ended}): the run did not complete"
         root_failed = bool(ticks) and ticks[-1].get("root_status") == "FAILURE"
         final = _final_failure(failures, None)
         failed_leaf = (
@@ -164,6 +173,7 @@ def analyse(contents: LogContents) -> dict[str, Any]:
         "reason_chain": _reason_chain(contents, final_failure) if final_failure is not None else [],
         "truncated": contents.truncated,
         "problems": problems,
+        "dropped": {topic: {"count": count, "first": first} for topic, (count, first) in contents.dropped.items()},
         "topics": contents.topics,
     }
 

@@ -3,8 +3,9 @@ line, never a traceback, and no case takes 2 s. A few hundred cases on small syn
 `benchmarks/fuzz.py replay` runs 10,000+ on a real run's log as well.
 
 Byte-level damage (cuts, flips, zeroed / duplicated / deleted ranges, garbage, broken record headers,
-spliced logs, foreign files) must pass today. Valid MCAP files whose payloads have the wrong shape do not
-(the bugs reported): they are strict xfails, which turn red once the bugs are fixed.
+spliced logs, foreign files) and valid MCAP files whose payloads have the wrong shape (once bugs, each with
+its reproducer below: read_log now checks every payload against its topic's schema and drops what fails)
+must all pass.
 """
 
 from __future__ import annotations
@@ -58,8 +59,6 @@ def test_damaged_bytes_are_read_or_refused_cleanly(corpus: Corpus, tmp_path: Pat
     assert outcome["slowest"] < 2.0
 
 
-@pytest.mark.xfail(strict=True, reason="BUG: a byte flipped in the JSON of a CRC-less log, or another program's "
-                                       "MCAP, reaches logs/replay.py and cell/cli.py as a malformed payload")
 def test_other_valid_mcap_files_are_read_or_refused_cleanly(corpus: Corpus, tmp_path: Path) -> None:
     outcome = _run(corpus, OTHER_MCAP_FAMILIES, seed=5, count=200, folder=tmp_path, stop_at_bug=True)
     assert not outcome["bugs"], outcome["bugs"][:5]
@@ -78,14 +77,12 @@ def test_an_empty_file_is_a_clean_error(tmp_path: Path) -> None:
     assert verdict.problems == []
 
 
-@pytest.mark.xfail(strict=True, reason="BUG: logs/replay.py and cell/cli.py trust the type of every payload "
-                                       "field of a readable log (KeyError/TypeError/ValueError tracebacks)")
 def test_valid_logs_with_malformed_payloads_are_analysed_or_refused_cleanly(corpus: Corpus, tmp_path: Path) -> None:
     outcome = _run(corpus, {"payloads": 1.0}, seed=5, count=120, folder=tmp_path, stop_at_bug=True)
     assert not outcome["bugs"], outcome["bugs"][:5]
 
 
-# --- one reproducer per bug found (each strict xfail turns red once its bug is fixed) -------------------
+# --- one reproducer per bug found (fixed: the reader's schema check; regression tests now) --------------
 
 
 def _with(corpus: Corpus, topic: str, change: Callable[[dict[str, Any]], Any], *, which: int = -1) -> bytes:
@@ -142,7 +139,6 @@ BUGS: dict[str, tuple[str, Callable[[dict[str, Any]], Any], int, str]] = {
 }
 
 
-@pytest.mark.xfail(strict=True, reason="BUG (reported): malformed payload in a valid log")
 @pytest.mark.parametrize("name", list(BUGS))
 def test_known_payload_bug(corpus: Corpus, tmp_path: Path, name: str) -> None:
     topic, change, which, variant = BUGS[name]
