@@ -6,6 +6,7 @@ Exit codes: 0 success, 1 an assembly that failed or was aborted safely, 2 bad us
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import logging
 import math
@@ -84,6 +85,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
                   pauses=args.pause_at)
     except CalibrationError as error:
         raise UsageError(str(error)) from None
+    _check_writable(out, "--out" if args.out else "the log")
     # Ctrl-C is an operator abort: the run stops safely at the end of the tick and closes its log.
     previous = signal.signal(signal.SIGINT, lambda signum, frame: run.request_abort("operator_abort"))
     try:
@@ -97,6 +99,42 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
         print_run(result)
     return EXIT_OK if result.outcome == "success" else EXIT_FAILED
+
+
+def _check_writable(out: Path, what: str) -> None:
+    """UsageError, before anything runs, unless a log can be written at `out` (nothing is left there)."""
+    shown = _shown_path(out)
+    created: list[Path] = []
+    try:
+        if out.is_dir():
+            raise UsageError(f"{what} {shown}: is a directory; expected the path of the .mcap file to write")
+        existing = out.parent
+        while not existing.exists() and existing != existing.parent:
+            existing = existing.parent
+        if existing.exists() and not existing.is_dir():
+            raise UsageError(f"{what} {shown}: {_shown_path(existing)} is not a directory")
+        for folder in reversed([out.parent, *out.parent.parents]):
+            if not folder.exists():
+                folder.mkdir()
+                created.append(folder)
+        if out.exists():
+            with open(out, "ab"):  # writable, and left as it is until the run replaces it
+                pass
+        else:
+            with open(out, "xb"):
+                pass
+            out.unlink()
+    except (OSError, ValueError) as error:  # ValueError: a NUL in the path
+        for folder in reversed(created):
+            with contextlib.suppress(OSError):
+                folder.rmdir()
+        why = error.strerror if isinstance(error, OSError) and error.strerror else str(error)
+        raise UsageError(f"{what} {shown}: cannot write the log there: {why}") from None
+
+
+def _shown_path(path: Path) -> str:
+    """A path for a one-line message: control characters escaped."""
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in str(path))
 
 
 def _cmd_replay(args: argparse.Namespace) -> int:
