@@ -8,15 +8,38 @@ from __future__ import annotations
 
 import tomllib
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from behaviors.params import ControlParams, ProcessParams
 from cell.errors import ConfigError
 from devices.drivers.compose import check_driver_names, parse_devices_config
 from devices.drivers.registry import known_driver_names
 from devices.sim import SimConfig
+from devices.sim.faults import parse_fault
+
+MAX_SHOWN_CHARS = 80  # a bad value is echoed this far: enough to recognise it, never a flood
+MAX_MESSAGE_CHARS = 300  # a validator's message (it may quote the value: that part is cut short first)
+MAX_DESCRIPTION_CHARS = 1200  # past this many characters of errors the rest are only counted
+
+
+def _printable(text: str, limit: int = MAX_SHOWN_CHARS) -> str:
+    """One line, no control characters (a key or value may hold anything), at most `limit` characters."""
+    shown = "".join(c if c.isprintable() else repr(c)[1:-1] for c in text[: limit * 2])
+    return shown if len(shown) <= limit else shown[:limit] + "..."
+
+
+def _check_fault(spec: str) -> str:
+    """A `[run] faults` entry must parse as `cell run --fault` does: name[@time_s][:device]."""
+    try:
+        parse_fault(spec)
+    except ValueError as error:
+        raise ValueError(_printable(str(error), MAX_MESSAGE_CHARS)) from None
+    return spec
+
+
+FaultSpecText = Annotated[str, AfterValidator(_check_fault)]
 
 
 class RunParams(BaseModel):
@@ -29,7 +52,9 @@ class RunParams(BaseModel):
     )
     tick_s: float = Field(default=0.1, gt=0.0, le=1.0)
     max_sim_time_s: float = Field(default=1200.0, gt=0.0)
-    faults: tuple[str, ...] = ()
+    faults: tuple[FaultSpecText, ...] = Field(
+        default=(), description="faults to inject, as cell run --fault: name[@time_s][:device]"
+    )
     calibration_file: str | None = None
 
 
@@ -54,22 +79,19 @@ class CellConfig(BaseModel):
         return value
 
 
-MAX_SHOWN_CHARS = 80  # a bad value is echoed this far: enough to recognise it, never a flood
-
-
-def _printable(text: str) -> str:
-    """One line, no control characters (a key or value may hold anything), at most MAX_SHOWN_CHARS."""
-    shown = "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
-    return shown if len(shown) <= MAX_SHOWN_CHARS else shown[:MAX_SHOWN_CHARS] + "..."
 
 
 def _describe(error: ValidationError) -> str:
-    lines = []
-    for item in error.errors():
+    lines: list[str] = []
+    items = error.errors()
+    for index, item in enumerate(items):
+        if sum(len(line) + 2 for line in lines) > MAX_DESCRIPTION_CHARS:
+            lines.append(f"and {len(items) - index} more")
+            break
         key = _printable(".".join(str(part) for part in item["loc"])) or "(top level)"
         got = item.get("input")
         shown = f" (got {_printable(repr(got))})" if "input" in item and not isinstance(got, dict) else ""
-        lines.append(f"{key}: {_printable(item['msg'])}{shown}")
+        lines.append(f"{key}: {_printable(item['msg'], MAX_MESSAGE_CHARS)}{shown}")
     return "; ".join(lines)
 
 

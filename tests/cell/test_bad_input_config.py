@@ -1,0 +1,79 @@
+"""Issue #5, bad input gets a clear answer: config values the loader must refuse.
+
+A bad `[run] faults` entry is a ConfigError of the loader, naming the file and the key, as `cell run --fault`
+would refuse it.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from cell.cli import main
+from cell.config import ConfigError, load_config
+
+SHORT_RUN = "[run]\nmax_sim_time_s = 0.3\n"
+
+
+@pytest.mark.parametrize(
+    ("spec", "why"),
+    [
+        ("nonsense", "unknown fault name 'nonsense'"),
+        ("Stain", "expected name[@time_s][:device]"),
+        ("stage-stall@x:w4", "expected a time in seconds after '@'"),
+        ("stain@-1", "non-negative time"),
+        ("stain@nan", "non-negative time"),
+        ("ltmi-dropout@40:c1", "cannot target 'c1'"),
+        ("stain stain", "expected name[@time_s][:device]"),
+        ("", "expected name[@time_s][:device]"),
+    ],
+)
+def test_a_bad_fault_in_the_config_is_a_config_error_naming_file_and_key(tmp_path: Path, spec: str, why: str) -> None:
+    path = tmp_path / "faults.toml"
+    path.write_text(f'[run]\nfaults = ["stain", "{spec}"]\n')
+    with pytest.raises(ConfigError) as caught:
+        load_config(path)
+    message = str(caught.value)
+    assert str(path) in message
+    assert "run.faults.1" in message
+    assert why in message
+
+
+@pytest.mark.parametrize("value", ["1", "true", '"stain"', "[1.5]", "[[]]", "[{}]"])
+def test_faults_of_the_wrong_type_are_a_config_error(tmp_path: Path, value: str) -> None:
+    path = tmp_path / "faults.toml"
+    path.write_text(f"[run]\nfaults = {value}\n")
+    with pytest.raises(ConfigError, match=r"run\.faults"):
+        load_config(path)
+
+
+def test_good_faults_in_the_config_load(tmp_path: Path) -> None:
+    path = tmp_path / "faults.toml"
+    path.write_text('[run]\nfaults = ["stain", "ltmi-dropout@40", "stage-stall@30:w4", " vibration "]\n')
+    assert load_config(path).run.faults == ("stain", "ltmi-dropout@40", "stage-stall@30:w4", " vibration ")
+
+
+def test_a_long_bad_fault_gives_a_short_message(tmp_path: Path) -> None:
+    path = tmp_path / "faults.toml"
+    path.write_text("[run]\nfaults = [" + ", ".join(['"' + "x" * 5000 + '"'] * 40) + "]\n")
+    with pytest.raises(ConfigError, match=r"run\.faults\.0") as caught:
+        load_config(path)
+    assert len(str(caught.value)) < 2000
+    assert "more" in str(caught.value)
+
+
+def test_cell_run_refuses_a_bad_config_fault_before_writing_anything(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    path = tmp_path / "faults.toml"
+    path.write_text(SHORT_RUN + 'faults = ["uv-failure@later"]\n')
+    out = tmp_path / "run.mcap"
+    code = main(["run", "--config", str(path), "--out", str(out)])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert err.startswith("cell: error: ")
+    assert err.count("\n") == 1
+    assert str(path) in err
+    assert "run.faults.0" in err
+    assert not out.exists()
