@@ -20,6 +20,11 @@ Level = Annotated[float, Field(ge=0.0, le=255.0)]
 SmallAngleDeg = Annotated[float, Field(ge=-10.0, le=10.0)]
 """A small fixed machine angle (axis misalignment, camera rotation), deg."""
 
+MIN_IMAGE_PX, MAX_IMAGE_PX = 16, 8192
+ImagePx = Annotated[int, Field(ge=MIN_IMAGE_PX, le=MAX_IMAGE_PX)]
+"""One dimension of a camera image, px: from 16 (the smallest the perception works on) to 8192 (a frame of
+8192 x 8192 is 64 Mpx; the default is 1024 x 1280)."""
+
 
 def _ordered_pair(lo: float, hi: float, what: str) -> None:
     if not lo <= hi:
@@ -206,8 +211,8 @@ class TopCameraConfig(BaseModel):
 
     model_config = _STRICT
 
-    shape: tuple[int, int] = (1024, 1280)
-    """(rows, cols)."""
+    shape: tuple[ImagePx, ImagePx] = (1024, 1280)
+    """(rows, cols), each 16..8192 px."""
     um_per_px: float = Field(default=3.5, gt=0.0, le=100.0)
     frame_time_s: float = Field(default=0.05, gt=0.0, le=10.0)
     noise_sigma_levels: float = Field(default=5.0, ge=0.0, le=50.0)
@@ -225,8 +230,6 @@ class TopCameraConfig(BaseModel):
 
     @model_validator(mode="after")
     def _check(self) -> TopCameraConfig:
-        if min(self.shape) < 16:
-            raise ValueError(f"Expected an image shape of at least 16 x 16 px, got {self.shape!r}")
         if not self.sigma_in_focus_px <= self.sigma_at_dof_px <= self.sigma_max_px:
             raise ValueError("Expected sigma_in_focus_px <= sigma_at_dof_px <= sigma_max_px")
         return self
@@ -237,7 +240,8 @@ class SideCameraConfig(BaseModel):
 
     model_config = _STRICT
 
-    shape: tuple[int, int] = (1024, 1280)
+    shape: tuple[ImagePx, ImagePx] = (1024, 1280)
+    """(rows, cols), each 16..8192 px."""
     um_per_px: float = Field(default=2.5, gt=0.0, le=100.0)
     frame_time_s: float = Field(default=0.05, gt=0.0, le=10.0)
     noise_sigma_levels: float = Field(default=5.0, ge=0.0, le=50.0)
@@ -248,11 +252,6 @@ class SideCameraConfig(BaseModel):
     background_level: Level = 200.0
     body_level: Level = 40.0
 
-    @model_validator(mode="after")
-    def _check(self) -> SideCameraConfig:
-        if min(self.shape) < 16:
-            raise ValueError(f"Expected an image shape of at least 16 x 16 px, got {self.shape!r}")
-        return self
 
 
 class DisturbanceConfig(BaseModel):

@@ -1,7 +1,7 @@
 """Issue #5, bad input gets a clear answer: config values the loader must refuse.
 
 A bad `[run] faults` entry is a ConfigError of the loader, naming the file and the key, as `cell run --fault`
-would refuse it.
+would refuse it; so is a camera shape outside 16..8192 px per dimension (a huge one was a MemoryError).
 """
 
 from __future__ import annotations
@@ -76,4 +76,40 @@ def test_cell_run_refuses_a_bad_config_fault_before_writing_anything(
     assert err.count("\n") == 1
     assert str(path) in err
     assert "run.faults.0" in err
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("camera", ["c1", "c2", "c3"])
+@pytest.mark.parametrize(("shape", "bad"), [("[8193, 1280]", "shape.0"), ("[1024, 15]", "shape.1"),
+                                             ("[2147483648, 2]", "shape.0"), ("[100000, 100000]", "shape.1")])
+def test_a_camera_shape_out_of_bounds_is_a_config_error_naming_the_key(
+    tmp_path: Path, camera: str, shape: str, bad: str
+) -> None:
+    path = tmp_path / "shape.toml"
+    path.write_text(f"[sim.{camera}]\nshape = {shape}\n")
+    with pytest.raises(ConfigError) as caught:
+        load_config(path)
+    assert str(path) in str(caught.value)
+    assert f"sim.{camera}.{bad}" in str(caught.value)
+
+
+@pytest.mark.parametrize("shape", [(16, 16), (8192, 8192), (1024, 1280), (2048, 2448)])
+def test_camera_shapes_within_bounds_load(tmp_path: Path, shape: tuple[int, int]) -> None:
+    path = tmp_path / "shape.toml"
+    path.write_text(f"[sim.c1]\nshape = [{shape[0]}, {shape[1]}]\n[sim.c3]\nshape = [{shape[0]}, {shape[1]}]\n")
+    config = load_config(path)
+    assert config.sim.c1.shape == shape
+    assert config.sim.c3.shape == shape
+
+
+def test_cell_run_with_a_huge_camera_refuses_before_writing_anything(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    path = tmp_path / "huge.toml"
+    path.write_text(SHORT_RUN + "[sim.c1]\nshape = [100000, 100000]\n")
+    out = tmp_path / "run.mcap"
+    assert main(["run", "--config", str(path), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("cell: error: ")
+    assert "sim.c1.shape.0" in err
     assert not out.exists()

@@ -55,8 +55,8 @@ def test_unusable_paths_are_clean_errors(tmp_path: Path, path_kind: str) -> None
 
 
 # --- the bugs the fuzzer found ------------------------------------------------------------------------
-# Fixed in 5d79f4d (config errors) and by the driver seam (a bad [run] fault): regression tests now.
-# Still open: a strict xfail, which turns red once the bug is fixed.
+# Fixed in 5d79f4d (config errors), by the driver seam and then the loader (a bad [run] fault), and by the
+# bounds of camera shapes: regression tests now (more in tests/cell/test_bad_input_config.py).
 
 
 def _config_file(tmp_path: Path, text: str) -> Path:
@@ -101,9 +101,8 @@ def test_cell_run_with_a_bad_fault_in_the_config_exits_2_and_leaves_no_log(tmp_p
     assert not (tmp_path / "run.mcap").exists()
 
 
-@pytest.mark.xfail(strict=True, reason="BUG: camera shapes have no upper bound (devices/sim/config.py "
-                                       "TopCameraConfig/SideCameraConfig.shape): `cell run` ends in numpy's "
-                                       "ValueError or MemoryError traceback (devices/sim/render.py illumination_field)")
+# Was a strict xfail: camera shapes had no upper bound and `cell run` ended in numpy's ValueError or
+# MemoryError traceback (devices/sim/render.py illumination_field); each dimension is 16..8192 px now.
 @pytest.mark.parametrize("shape", ["[1000000000000000000000, 20]", "[100000, 100000]"])
 def test_an_absurd_camera_shape_is_refused_by_the_loader(tmp_path: Path, shape: str) -> None:
     path = _config_file(tmp_path, f"[run]\nmax_sim_time_s = 1.0\n[sim.c1]\nshape = {shape}\n")
