@@ -196,6 +196,16 @@ class MachineConfig(BaseModel):
         default=0.2, ge=0.0, le=5.0, description="W4 z refused below B's top + this while not centred"
     )
     interlock_xy_tolerance_mm: float = Field(default=0.1, ge=0.0, le=5.0)
+    interlock_step_zone_mm: float = Field(
+        default=0.015, ge=0.0, le=5.0,
+        description="within this gap above B's counterbore floor, W4 lowers A by at most interlock_max_step_mm "
+                    "per command",
+    )
+    interlock_max_step_mm: float = Field(
+        default=0.010, gt=0.0, le=5.0,
+        description="largest W4 step per command (one servo period) near contact: lowering A within the zone, "
+                    "and x-y travel while A is inside B's counterbore",
+    )
     stage_timeout_extra_s: float = Field(default=5.0, gt=0.0, le=600.0, description="stage-timeout fault")
 
     @model_validator(mode="after")

@@ -297,6 +297,37 @@ class World:
         if pen > 0.0 or tilted:
             self._a_slip_mm = self._a_slip_mm + b1.normal * pen
 
+    def _check_step(self, stage: SimStage, a_now: np.ndarray, a_goal: np.ndarray, b_top_z: float) -> None:
+        """Refuse (InterlockError "step_too_large") a W4 command that, near contact, travels further than one
+        servo period's step: lowering A by more than `interlock_max_step_mm` within `interlock_step_zone_mm`
+        of B's counterbore floor, or moving A that far in x-y while A is inside B's counterbore.
+
+        The travel is counted from the higher of where A is and where the last command sends it, so that a
+        stage still on its way down cannot be chained into one long plunge."""
+        m = self._cfg.machine
+        b = self.b_pose()
+        last = self._held_origin(self._w4_vector(stage.target()))
+
+        def gap_mm(point: np.ndarray) -> float:
+            return float(np.dot(b.normal, point - b.origin_mm))
+
+        start_gap_mm = min(max(gap_mm(a_now), gap_mm(last)), m.interlock_step_zone_mm)
+        descent_mm = start_gap_mm - gap_mm(a_goal)
+        if descent_mm > m.interlock_max_step_mm + 1e-9:
+            raise InterlockError(
+                stage.name, "step_too_large",
+                f"lowering A by {descent_mm * 1000:.1f} um in one command within {m.interlock_step_zone_mm * 1000:.0f}"
+                f" um of B's floor (limit {m.interlock_max_step_mm * 1000:.0f} um per servo period)",
+            )
+        if min(a_now[2], a_goal[2]) < b_top_z:
+            travel_mm = float(math.hypot(*(a_goal[:2] - a_now[:2])))
+            if travel_mm > m.interlock_max_step_mm + 1e-9:
+                raise InterlockError(
+                    stage.name, "step_too_large",
+                    f"moving A {travel_mm * 1000:.1f} um in x-y in one command inside B's counterbore "
+                    f"(limit {m.interlock_max_step_mm * 1000:.0f} um per servo period)",
+                )
+
     def _tilt_on_contact(self, t_ns: int) -> None:
         b = self.b_pose(t_ns)
         a = self.a_pose(t_ns)
@@ -313,7 +344,8 @@ class World:
     # --- interlock ---
     def w4_guard(self, stage: SimStage, target: Mapping[str, float]) -> None:
         """Refuse (InterlockError "z_before_xy") a W4 move that lowers A to within the clearance above
-        B's top surface while A's centre is (now or at the target) more than the tolerance from B's in x-y.
+        B's top surface while A's centre is (now or at the target) more than the tolerance from B's in x-y;
+        then (InterlockError "step_too_large") a step near contact longer than one servo period's.
         """
         if not self.a_held():
             return
@@ -322,18 +354,16 @@ class World:
         current = self._w4_vector(stage.true_position())
         goal = self._w4_vector(target)
         a_now, a_goal = self._held_origin(current), self._held_origin(goal)
-        if a_goal[2] >= a_now[2] - 1e-9:
-            return  # lifting, or not moving in z: always allowed
         b = self.b_pose()
         b_top_z = float((b.origin_mm + self._parts.b_counterbore_depth_mm * b.normal)[2])
-        if a_goal[2] >= b_top_z + m.interlock_z_clearance_mm:
-            return
+        lowering_near_b = a_goal[2] < a_now[2] - 1e-9 and a_goal[2] < b_top_z + m.interlock_z_clearance_mm
         off_now = math.hypot(*(a_now[:2] - b.origin_mm[:2]))
         off_goal = math.hypot(*(a_goal[:2] - b.origin_mm[:2]))
-        if max(off_now, off_goal) > m.interlock_xy_tolerance_mm:
+        if lowering_near_b and max(off_now, off_goal) > m.interlock_xy_tolerance_mm:
             raise InterlockError(
                 stage.name, "z_before_xy",
                 f"z target {target['z']:.4f} would bring A within {m.interlock_z_clearance_mm} mm of B's top "
                 f"while A is {max(off_now, off_goal) * 1000:.0f} um off B's centre in x-y "
                 f"(limit {m.interlock_xy_tolerance_mm * 1000:.0f} um): align x-y first",
             )
+        self._check_step(stage, a_now, a_goal, b_top_z)

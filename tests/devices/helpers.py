@@ -10,6 +10,8 @@ from devices.sim import SimCell, SimConfig
 from devices.sim.geometry import rot_xyz
 
 FLAT = SimConfig.model_validate({"placement": {"a_tilt_max_deg": 0.0, "b_tilt_max_deg": 0.0}})
+# The contact physics, reachable only with the step interlock out of the way (as a fault could do).
+FLAT_NO_STEP_LIMIT = FLAT.model_copy(update={"machine": FLAT.machine.model_copy(update={"interlock_max_step_mm": 5.0})})
 
 
 def settle(clock: SimClock, *stages: Stage, step_s: float = 0.05, limit_s: float = 120.0) -> None:

@@ -6,7 +6,7 @@ import pytest
 from devices.clock import SimClock
 from devices.protocols import InterlockError
 from devices.sim import SimCell, SimConfig
-from tests.devices.helpers import FLAT, a_center, b_center, move_a_to, oracle_insert, settle
+from tests.devices.helpers import FLAT, FLAT_NO_STEP_LIMIT, a_center, b_center, move_a_to, oracle_insert, settle
 
 TRUTH_KEYS = {"center_um", "depth_um", "gap_um", "attitude_deg", "collisions", "released_uncured", "bonded",
               "cured"}
@@ -188,7 +188,7 @@ def test_cure_outside_the_bond_range_does_not_bond() -> None:
 
 def test_collision_is_counted_once_per_contact_and_tilts_a() -> None:
     clock = SimClock()
-    cell = SimCell(FLAT, 4, clock)
+    cell = SimCell(FLAT_NO_STEP_LIMIT, 4, clock)
     oracle_insert(cell, clock, gap_um=10.0)
     attitude_before = cell.truth()["attitude_deg"]
     z = cell.w4.target()["z"]
@@ -211,13 +211,26 @@ def test_collision_is_counted_once_per_contact_and_tilts_a() -> None:
 
 def test_sideways_into_the_counterbore_wall_is_a_collision() -> None:
     clock = SimClock()
-    cell = SimCell(FLAT, 4, clock)
+    cell = SimCell(FLAT_NO_STEP_LIMIT, 4, clock)
     oracle_insert(cell, clock, gap_um=10.0)
     b = b_center(cell)
     move_a_to(cell, clock, b + np.array([0.06, 0.0, 0.010]), axes="x")
     truth = cell.truth()
     assert truth["collisions"] == 1
     assert truth["center_um"] < 30.0  # stopped by the wall (25 um of play)
+
+
+def test_the_step_interlock_refuses_both_collisions_above() -> None:
+    clock = SimClock()
+    cell = SimCell(FLAT, 4, clock)
+    oracle_insert(cell, clock, gap_um=10.0)
+    target = cell.w4.target()
+    for move in ({"z": target["z"] - 0.030}, {"x": target["x"] + 0.06}):
+        with pytest.raises(InterlockError, match="step_too_large"):
+            cell.w4.move_to(move)
+        assert cell.w4.target() == target
+    settle(clock, cell.w4)
+    assert cell.truth()["collisions"] == 0
 
 
 def test_forced_release_shifts_a() -> None:
