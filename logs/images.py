@@ -1,12 +1,16 @@
 """Camera frames as foxglove.CompressedImage payloads: small JPEG previews, lossless PNG full frames.
 
 Previews are for looking (every frame, cheap); full frames are for re-running perception on what
-a failing leaf saw, so they are PNG and bit-exact.
+a failing leaf saw, so they are PNG and bit-exact. `preview_message` and `full_message` build a
+logged message's JSON bytes straight from the image: pure functions of their arguments, so the
+recorder runs them on its encoding thread (OpenCV releases the GIL while it resizes and encodes).
 """
 
 from __future__ import annotations
 
 import base64
+import json
+from collections.abc import Sequence
 from typing import Any
 
 import cv2
@@ -15,9 +19,11 @@ import numpy as np
 NS_PER_S = 1_000_000_000
 PREVIEW_WIDTH_PX = 320
 PREVIEW_JPEG_QUALITY = 80
-# Measured on a 1280 x 1024 frame with 2 % noise: zlib level 3 with the RLE strategy takes ~26 ms
-# for 0.77 MB, against ~41 ms for 0.86 MB with the default strategy (noise defeats string matching).
-FULL_PNG_PARAMS = [cv2.IMWRITE_PNG_COMPRESSION, 3, cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_RLE]
+# Measured on the simulated 1280 x 1024 frames (2 % noise): the RLE strategy takes ~22 ms for 0.77 MB
+# at any level from 1 to 3 (zlib's run-length deflate ignores the level), against 31-39 ms for
+# 0.86 MB with the default strategy (noise defeats string matching) and ~12 ms for 1.31 MB stored
+# (level 0). A 495 x 495 decision crop: ~2.6 ms for 94 kB.
+FULL_PNG_PARAMS = [cv2.IMWRITE_PNG_COMPRESSION, 1, cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_RLE]
 
 
 def foxglove_time(time_ns: int) -> dict[str, int]:
@@ -26,14 +32,19 @@ def foxglove_time(time_ns: int) -> dict[str, int]:
     return {"sec": sec, "nsec": nsec}
 
 
-def _check_image(image: np.ndarray) -> np.ndarray:
-    """The image as a C-contiguous 2-D uint8 array, or ValueError naming what came instead."""
+def check_image(image: np.ndarray) -> None:
+    """ValueError naming what came instead of a non-empty 2-D uint8 image (rows, cols)."""
     if not isinstance(image, np.ndarray) or image.ndim != 2 or image.dtype != np.uint8:
         shape = getattr(image, "shape", None)
         dtype = getattr(image, "dtype", type(image).__name__)
         raise ValueError(f"Expected a 2-D uint8 image (rows, cols), got shape {shape} of {dtype}")
     if image.size == 0:
         raise ValueError(f"Expected a non-empty image, got one of shape {image.shape}")
+
+
+def _check_image(image: np.ndarray) -> np.ndarray:
+    """The image as a C-contiguous 2-D uint8 array, or ValueError naming what came instead."""
+    check_image(image)
     return np.ascontiguousarray(image)
 
 
@@ -68,6 +79,29 @@ def compressed_image(data: bytes, image_format: str, frame_id: str, time_ns: int
         "data": base64.b64encode(data).decode("ascii"),
         "format": image_format,
     }
+
+
+def compressed_image_json(
+    data: bytes, image_format: str, frame_id: str, time_ns: int, roi_px: Sequence[int] | None = None
+) -> bytes:
+    """The compact JSON bytes of `compressed_image(...)` (plus `roi_px` if given), as `logs.jsonenc.encode`
+    spells them, built without JSON-escaping the base64 text (which needs none): the same bytes, faster."""
+    sec, nsec = divmod(max(int(time_ns), 0), NS_PER_S)
+    head = f'{{"timestamp":{{"sec":{sec},"nsec":{nsec}}},"frame_id":{json.dumps(frame_id)},"data":"'
+    tail = f'","format":{json.dumps(image_format)}'
+    if roi_px is not None:
+        tail += ',"roi_px":[' + ",".join(str(int(c)) for c in roi_px) + "]"
+    return b"".join((head.encode("ascii"), base64.b64encode(data), tail.encode("ascii"), b"}"))
+
+
+def preview_message(image: np.ndarray, camera: str, time_ns: int) -> bytes:
+    """The JSON bytes of a preview message: `image`'s ~320 px JPEG, frame_id `camera`."""
+    return compressed_image_json(preview_jpeg(image), "jpeg", camera, time_ns)
+
+
+def full_message(image: np.ndarray, frame_id: str, time_ns: int, roi_px: Sequence[int] | None = None) -> bytes:
+    """The JSON bytes of a full-frame message: `image` as lossless PNG, and where it lies (`roi_px`) if a crop."""
+    return compressed_image_json(full_png(image), "png", frame_id, time_ns, roi_px)
 
 
 def frame_camera_and_reason(payload: dict[str, Any]) -> tuple[str, str]:
