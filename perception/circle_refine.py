@@ -246,7 +246,8 @@ def _levenberg_marquardt(
             res_t, J_t = model.residual(trial, True)
             cost_t = float(np.dot(res_t.ravel(), res_t.ravel()))
             if np.isfinite(cost_t) and cost_t <= cost:
-                done = cost - cost_t <= 1e-6 * cost or (geo if geometry.any() else 0.0) < 1e-4
+                # Converged: the cost no longer falls, or no circle moves by a thousandth of a px.
+                done = cost - cost_t <= 1e-5 * cost or (geo if geometry.any() else 0.0) < 1e-3
                 assert J_t is not None
                 p, cost, res, J = trial, cost_t, res_t, J_t if every else J_t[free]
                 lam = max(0.1 * lam, 1e-9)
