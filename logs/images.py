@@ -19,11 +19,14 @@ import numpy as np
 NS_PER_S = 1_000_000_000
 PREVIEW_WIDTH_PX = 320
 PREVIEW_JPEG_QUALITY = 80
-# Measured on the simulated 1280 x 1024 frames (2 % noise): the RLE strategy takes ~22 ms for 0.77 MB
-# at any level from 1 to 3 (zlib's run-length deflate ignores the level), against 31-39 ms for
-# 0.86 MB with the default strategy (noise defeats string matching) and ~12 ms for 1.31 MB stored
-# (level 0). A 495 x 495 decision crop: ~2.6 ms for 94 kB.
+# Lossless PNG of the simulated frames (2 % noise), measured: libpng's default tries all five row filters
+# per row, about half of the time, for nothing on noise; with no filter, zlib level 1 with the RLE
+# strategy takes ~1.5 ms for a 495 x 495 decision crop (100 kB) and ~16 ms for a 1280 x 1024 frame
+# (0.74 MB), against ~2.8 ms (94 kB) and ~30 ms (0.77 MB) with all filters, and ~0.2 ms (165 kB) and
+# ~2 ms (1.31 MB) stored uncompressed (level 0), which would about double a log's frames.
 FULL_PNG_PARAMS = [cv2.IMWRITE_PNG_COMPRESSION, 1, cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_RLE]
+if hasattr(cv2, "IMWRITE_PNG_FILTER"):  # OpenCV >= 4.10
+    FULL_PNG_PARAMS += [cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_NONE]
 
 
 def foxglove_time(time_ns: int) -> dict[str, int]:
