@@ -57,8 +57,12 @@ def preview_jpeg(image: np.ndarray, *, width_px: int = PREVIEW_WIDTH_PX) -> byte
     rows, cols = image.shape
     if cols > width_px:
         height_px = max(1, round(rows * width_px / cols))
-        # INTER_AREA averages the pixels it drops, so the noise does not alias into the preview
-        image = cv2.resize(image, (width_px, height_px), interpolation=cv2.INTER_AREA)
+        # INTER_AREA averages the pixels it drops, so the noise does not alias into the preview. OpenCV
+        # vectorises only its exact halving: 1280 -> 640 -> 320 takes ~0.1 ms, one 4x step ~0.6 ms.
+        while image.shape[1] >= 2 * width_px and image.shape[0] >= 2 * height_px:
+            image = cv2.resize(image, (image.shape[1] // 2, image.shape[0] // 2), interpolation=cv2.INTER_AREA)
+        if image.shape != (height_px, width_px):
+            image = cv2.resize(image, (width_px, height_px), interpolation=cv2.INTER_AREA)
     ok, buf = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, PREVIEW_JPEG_QUALITY])
     if not ok:
         raise ValueError(f"OpenCV could not JPEG-encode an image of shape {image.shape}")
