@@ -42,6 +42,24 @@ def _check_fault(spec: str) -> str:
 FaultSpecText = Annotated[str, AfterValidator(_check_fault)]
 
 
+FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
+
+
+class PreparationParams(BaseModel):
+    """The operator's preparation (paper section IV, step 0): rough places of A and B, world (W1) frame, mm.
+
+    The simulated cell knows its own (the nominal places of its trial); a cell without a simulator, e.g. real
+    hardware through a cell-level driver, needs them here. Given with the simulator, they replace its own
+    (to try the tree on a poor preparation)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    a_center_xy_mm: tuple[FiniteFloat, FiniteFloat] = Field(description="A's centre in x-y, roughly")
+    a_top_z_mm: FiniteFloat = Field(description="A's upper surface, to within the focus sweep (+-0.2 mm)")
+    b_center_xy_mm: tuple[FiniteFloat, FiniteFloat] = Field(description="B's counterbore centre in x-y")
+    b_floor_z_mm: FiniteFloat = Field(description="B's counterbore floor")
+
+
 class RunParams(BaseModel):
     """How the runner drives the tree: tick period (s of run time), time budget, faults, drivers."""
 
@@ -56,6 +74,9 @@ class RunParams(BaseModel):
         default=(), description="faults to inject, as cell run --fault: name[@time_s][:device]"
     )
     calibration_file: str | None = None
+    preparation: PreparationParams | None = Field(
+        default=None, description="[run.preparation]: needed without the simulated cell (see PreparationParams)"
+    )
 
 
 class CellConfig(BaseModel):

@@ -15,7 +15,7 @@ import numpy as np
 import py_trees
 from py_trees.common import Status
 
-from behaviors.context import CellContext, FailureRecord
+from behaviors.context import CellContext, FailureRecord, Preparation
 from behaviors.leaf import CellLeaf
 from behaviors.safety import start_lift, stop_all
 from cell.calibration_store import load_calibration
@@ -133,11 +133,18 @@ class Run:
         except DriverError as error:
             raise ConfigError(str(error)) from None
         sim = self.devices.extras.get(SIM_EXTRA)
-        if not isinstance(sim, SimCell):
+        # Without the simulator (real hardware): no truth, no injected faults, the preparation from the config.
+        self.sim: SimCell | None = sim if isinstance(sim, SimCell) else None
+        if self.sim is None and config.run.preparation is None:
             close_devices(self.devices)
-            raise ConfigError("devices.driver: this runner needs the simulated cell ('sim') for the preparation "
-                              "and the truth; a cell-level hardware driver is not supported yet")
-        self.sim = sim
+            raise ConfigError(f"run.preparation: the cell of driver {config.devices.get('driver', 'sim')!r} has no "
+                              "simulator to say where A and B are; give [run.preparation] (a_center_xy_mm, "
+                              "a_top_z_mm, b_center_xy_mm, b_floor_z_mm)")
+        if self.sim is None and self.faults:
+            close_devices(self.devices)
+            raise ConfigError(f"faults {', '.join(self.faults)}: only the simulated cell injects faults")
+        self.preparation = (Preparation(**config.run.preparation.model_dump()) if config.run.preparation
+                            else preparation_of(self.sim) if self.sim else None)
         self.tick = 0
         self.stage_start_ns: dict[str, int] = {}
         self.stages: dict[str, float] = {}
@@ -232,8 +239,11 @@ class Run:
         if self.tick % TRUTH_EVERY_N_TICKS == 0:
             self._emit_truth()
 
-    def _emit_truth(self) -> dict[str, Any]:
-        """Log the simulator's truth (errors, poses, A relative to B in um for the path plot)."""
+    def _emit_truth(self) -> dict[str, Any] | None:
+        """Log the simulator's truth (errors, poses, A relative to B in um for the path plot); None without
+        a simulator."""
+        if self.sim is None:
+            return None
         truth, state = self.sim.truth(), self.sim.truth_state()
         a = np.array([state["a_center_x_mm"], state["a_center_y_mm"], state["a_center_z_mm"]])
         b = np.array([state["b_center_x_mm"], state["b_center_y_mm"], state["b_center_z_mm"]])
@@ -268,7 +278,8 @@ class Run:
 
     def _execute(self, wall_start: float) -> RunResult:
         self._write_metadata()
-        prep = preparation_of(self.sim)
+        prep = self.preparation
+        assert prep is not None  # checked in __init__
         self.ctx = CellContext(self.devices, self.clock, self.calibration, prep, self.config.process,
                                self.config.control, emit=self._emit, emit_frame=self._emit_frame)
         root = assembly_tree(prep, self.config.process, self.config.control, self.calibration,
@@ -395,7 +406,7 @@ class Run:
 
     def _external_stop(self) -> str | None:
         """Supervision between ticks: e-stop, the vacuum watchdog, an operator's abort."""
-        if self.sim.estop_requested(self.clock.now_ns()):
+        if self.sim is not None and self.sim.estop_requested(self.clock.now_ns()):
             return "estop"
         if not self.ctx.part_released and self.tick > 1 and not self.devices.vacuum.is_on():
             return "fault:vacuum:vacuum_loss"
@@ -422,5 +433,5 @@ class Run:
 
 
 def run_assembly(config: CellConfig, seed: int, out: Path, **kwargs: Any) -> RunResult:
-    """Run one assembly on the simulated cell and log it to `out` (MCAP)."""
+    """Run one assembly (on the simulated cell unless the config names another driver), logged to `out` (MCAP)."""
     return Run(config, seed, out, **kwargs).execute()

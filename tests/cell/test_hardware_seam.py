@@ -1,0 +1,86 @@
+"""The runner on a cell without a simulator, as real hardware through a cell-level driver would be.
+
+The driver here builds the simulated cell's devices but hands the runner only the devices (no SimCell in
+`extras`): the tree must assemble from the device interfaces and the operator's preparation in the config
+alone, the log carries no truth, and the truth kept aside by the test says the assembly is still right.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from cell.config import CellConfig, ConfigError, config_from_dict
+from cell.runner import Run
+from devices.clock import Clock
+from devices.drivers.registry import registered
+from devices.protocols import CellDevices
+from devices.sim import SimCell, SimConfig
+from logs.reader import read_log
+from logs.replay import analyse
+
+SEED = 2
+HIDDEN: dict[str, SimCell] = {}  # the simulator behind the "hardware", for the test's eyes only
+
+
+def _hardware_like(options: dict[str, Any], clock: Clock) -> CellDevices:
+    cell = SimCell(SimConfig(), int(options["seed"]), clock)
+    HIDDEN["cell"] = cell
+    return dataclasses.replace(cell.devices, extras={})
+
+
+def _config(**run: Any) -> CellConfig:
+    nominal = SimCell(SimConfig(), SEED, _NoClock()).nominal
+    preparation = {"a_center_xy_mm": list(nominal.a_center_xy_mm), "a_top_z_mm": nominal.a_upper_z_mm,
+                   "b_center_xy_mm": list(nominal.b_center_xy_mm), "b_floor_z_mm": nominal.b_floor_z_mm}
+    return config_from_dict({"devices": {"driver": "hardware-like"}, "run": {"preparation": preparation, **run}})
+
+
+class _NoClock:
+    """Enough of a clock to build a SimCell whose nominal preparation is all that is read."""
+
+    def now_ns(self) -> int:
+        return 0
+
+
+@pytest.fixture(autouse=True)
+def _driver() -> Any:
+    with registered("hardware-like", _hardware_like):
+        yield
+
+
+def test_assembles_from_the_device_interfaces_and_the_configs_preparation(tmp_path: Path) -> None:
+    out = tmp_path / "hw.mcap"
+    result = Run(_config(), SEED, out).execute()
+    assert result.outcome == "success", result.failures
+    assert result.truth is None  # nothing knows the truth on hardware
+    contents = read_log(out)
+    assert contents.last("/sim/truth") is None
+    assert analyse(contents)["outcome"] == "success"
+    truth = HIDDEN["cell"].truth()  # ... but the test does
+    assert truth["center_um"] <= 3.0
+    assert abs(truth["depth_um"]) <= 2.0
+    assert truth["attitude_deg"] <= 0.3
+    assert truth["collisions"] == 0
+    assert not truth["released_uncured"]
+
+
+def test_without_a_preparation_it_refuses_to_start(tmp_path: Path) -> None:
+    config = config_from_dict({"devices": {"driver": "hardware-like"}})
+    with pytest.raises(ConfigError, match=r"run\.preparation"):
+        Run(config, SEED, tmp_path / "none.mcap")
+    assert not (tmp_path / "none.mcap").exists()
+
+
+def test_faults_need_the_simulator(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match="only the simulated cell injects faults"):
+        Run(_config(), SEED, tmp_path / "f.mcap", faults=["stain"])
+
+
+def test_a_preparation_with_non_finite_numbers_is_refused() -> None:
+    with pytest.raises(ConfigError, match="a_top_z_mm"):
+        config_from_dict({"run": {"preparation": {"a_center_xy_mm": [3, 2], "a_top_z_mm": float("nan"),
+                                                  "b_center_xy_mm": [0, 0], "b_floor_z_mm": 0}}})
