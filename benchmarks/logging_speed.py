@@ -11,7 +11,14 @@
     VisitRecorder as a visitor (the runner before commit 1003693) is timed for comparison.
 (b) K default simulated runs (seeds 1..K) in this process, with every public Recorder method (and,
     separately, the runner's own logging helpers, which also build payloads and query the sim's truth)
-    wrapped in timers: logging seconds / run seconds.
+    wrapped in timers: logging seconds / run seconds. The Recorder encodes frames on a worker thread:
+    the time the run's thread spends in Recorder calls includes copying the frames, waiting for the
+    worker when its queue is full, at each flush and at close; the encoding itself (JPEG previews,
+    PNG frames) is timed on whichever thread runs it and reported apart.
+(b') End to end, because a worker thread can also cost the run's thread outside the Recorder's calls
+    (the GIL, a core shared with the rest of the machine): the same K runs without timers, each with the
+    Recorder and with a do-nothing recorder in its place (the runner still builds every payload),
+    interleaved, best of E (--e2e-repeats, default 3): 1 - (run without) / (run with), per seed.
 (c) `cell replay FILE --json` on a default run's log against a bare read of the same file with the mcap
     library (iter_messages, no JSON decoding), both as whole processes, best of R (default 5).
 
@@ -29,6 +36,7 @@ import statistics
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -214,42 +222,53 @@ def bench_ticks(n_ticks: int, repeats: int, folder: Path) -> dict[str, Any]:
 
 
 class Timers:
-    """Wall time spent in wrapped methods, outermost calls only (nested wrapped calls are not counted twice)."""
+    """Wall time spent in wrapped methods, outermost calls only (nested wrapped calls are not counted twice),
+    on the main thread (`seconds`, `calls`) and on any other thread (`other_seconds`, `other_calls`)."""
 
     def __init__(self) -> None:
         self.seconds: dict[str, float] = {}
         self.calls: dict[str, int] = {}
-        self._depth = 0
+        self.other_seconds: dict[str, float] = {}
+        self.other_calls: dict[str, int] = {}
+        self._local = threading.local()
 
-    def wrap(self, owner: type, name: str) -> Callable[[], None]:
+    def wrap(self, owner: Any, name: str) -> Callable[[], None]:
         original = getattr(owner, name)
-        key = f"{owner.__name__}.{name}"
+        key = f"{getattr(owner, '__name__', owner)}.{name}"
 
         @functools.wraps(original)
         def timed(*args: Any, **kwargs: Any) -> Any:
-            if self._depth:
+            local = self._local
+            if getattr(local, "depth", 0):
                 return original(*args, **kwargs)
-            self._depth += 1
+            local.depth = 1
             t0 = time.perf_counter()
             try:
                 return original(*args, **kwargs)
             finally:
-                self.seconds[key] = self.seconds.get(key, 0.0) + time.perf_counter() - t0
-                self.calls[key] = self.calls.get(key, 0) + 1
-                self._depth -= 1
+                dt = time.perf_counter() - t0
+                local.depth = 0
+                main = threading.current_thread() is threading.main_thread()
+                seconds, calls = (self.seconds, self.calls) if main else (self.other_seconds, self.other_calls)
+                seconds[key] = seconds.get(key, 0.0) + dt
+                calls[key] = calls.get(key, 0) + 1
 
         setattr(owner, name, timed)
         return lambda: setattr(owner, name, original)
 
     def total(self) -> float:
+        """Seconds on the main thread (the run's)."""
         return sum(self.seconds.values())
 
+    def other_total(self) -> float:
+        return sum(self.other_seconds.values())
+
     def reset(self) -> None:
-        self.seconds.clear()
-        self.calls.clear()
+        for table in (self.seconds, self.calls, self.other_seconds, self.other_calls):
+            table.clear()
 
 
-RECORDER_METHODS = ("__init__", "write", "frame", "log", "metadata", "attachment", "flush", "close")
+RECORDER_METHODS = ("__init__", "write", "frame", "log", "metadata", "attachment", "flush", "flush_if_due", "close")
 # Runner helpers that exist only for the log: payload building (visits, blackboard, failures), the
 # /sim/truth query, frame bookkeeping; they include the Recorder calls they make.
 RUNNER_METHODS = ("_after_tick", "_emit", "_emit_frame", "_write_metadata", "_dump_flight_recorder",
@@ -276,13 +295,21 @@ def bench_run_share(seeds: list[int], folder: Path) -> dict[str, Any]:
             t0 = time.perf_counter()
             result = runner.run_assembly(config, seed, path)
             wall = time.perf_counter() - t0
+            # encoding done on the run's thread is inside the Recorder's calls; on the worker it is not
+            encoding = {**image_timers.seconds}
+            for key, seconds in image_timers.other_seconds.items():
+                encoding[key] = encoding.get(key, 0.0) + seconds
+            calls = {**image_timers.calls}
+            for key, count in image_timers.other_calls.items():
+                calls[key] = calls.get(key, 0) + count
             runs.append({
                 "seed": seed, "outcome": result.outcome, "ticks": result.ticks, "run_s": wall,
                 "recorder_s": recorder_timers.total(), "recorder_share": recorder_timers.total() / wall,
                 "recorder_by_method_s": {k: round(v, 4) for k, v in sorted(recorder_timers.seconds.items())},
                 "recorder_calls": dict(sorted(recorder_timers.calls.items())),
-                "image_encoding_s": {k.split(".")[-1]: round(v, 4) for k, v in image_timers.seconds.items()},
-                "image_calls": {k.split(".")[-1]: v for k, v in image_timers.calls.items()},
+                "image_encoding_s": {k.split(".")[-1]: round(v, 4) for k, v in encoding.items()},
+                "image_encoding_off_run_thread_s": round(image_timers.other_total(), 4),
+                "image_calls": {k.split(".")[-1]: v for k, v in calls.items()},
                 "recorder_without_images_share": (recorder_timers.total() - image_timers.total()) / wall,
                 "runner_logging_s": runner_timers.total(),
                 "runner_logging_share": runner_timers.total() / wall,
@@ -297,9 +324,11 @@ def bench_run_share(seeds: list[int], folder: Path) -> dict[str, Any]:
     encode_s = {name: sum(r["image_encoding_s"].get(name, 0.0) for r in runs) for name in ("preview_jpeg", "full_png")}
     run_s = sum(r["run_s"] for r in runs)
     total_s = sum(r["recorder_s"] for r in runs)
+    off_thread_s = sum(r["image_encoding_off_run_thread_s"] for r in runs)
     return {
         "runs": runs,
         "recorder_share": {"mean": statistics.mean(shares), "max": max(shares)},
+        "image_encoding_off_run_thread_share": off_thread_s / run_s,
         "runner_logging_share": {"mean": statistics.mean(broad), "max": max(broad)},
         "frame_part_of_recorder": frame_s / total_s if total_s else 0.0,
         "image_encoding_share": {name: seconds / run_s for name, seconds in encode_s.items()},
@@ -308,6 +337,56 @@ def bench_run_share(seeds: list[int], folder: Path) -> dict[str, Any]:
         "target_share": TARGET_LOG_SHARE,
         "meets_target": max(shares) < TARGET_LOG_SHARE,
     }
+
+
+class NullRecorder:
+    """Takes every Recorder call and does nothing: a run's wall time without the log (payloads still built)."""
+
+    closed = False
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        pass
+
+    def __enter__(self) -> NullRecorder:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        pass
+
+    def _ignore(self, *args: Any, **kwargs: Any) -> None:
+        pass
+
+    write = frame = log = metadata = attachment = flush = close = _ignore
+
+    def flush_if_due(self) -> bool:
+        return False
+
+
+def bench_run_cost(seeds: list[int], repeats: int, folder: Path) -> dict[str, Any]:
+    """(b'): each seed run with the Recorder and with NullRecorder, alternately, `repeats` times; best of each."""
+    from cell import runner
+
+    config = CellConfig()
+    real = runner.Recorder
+    walls: dict[str, dict[int, list[float]]] = {"logged": {s: [] for s in seeds}, "unlogged": {s: [] for s in seeds}}
+    runner.run_assembly(config, 0, folder / "warmup.mcap")
+    try:
+        for rep in range(repeats):
+            for seed in seeds:
+                # alternate which goes first, so a slow spell of the machine does not always hit the same one
+                for variant in (("logged", "unlogged") if (rep + seed) % 2 == 0 else ("unlogged", "logged")):
+                    runner.Recorder = real if variant == "logged" else NullRecorder
+                    t0 = time.perf_counter()
+                    runner.run_assembly(config, seed, folder / f"e2e-{variant}.mcap")
+                    walls[variant][seed].append(time.perf_counter() - t0)
+    finally:
+        runner.Recorder = real
+    per_seed = [{"seed": s, "logged_s": min(walls["logged"][s]), "unlogged_s": min(walls["unlogged"][s]),
+                 "share": 1.0 - min(walls["unlogged"][s]) / min(walls["logged"][s]),
+                 "logged_all_s": walls["logged"][s], "unlogged_all_s": walls["unlogged"][s]} for s in seeds]
+    shares = [r["share"] for r in per_seed]
+    return {"repeats": repeats, "runs": per_seed, "share": {"mean": statistics.mean(shares), "max": max(shares)},
+            "target_share": TARGET_LOG_SHARE}
 
 
 # --- (c) replay against a bare read --------------------------------------------------------------
@@ -368,16 +447,20 @@ def main() -> int:
     parser.add_argument("--seeds", type=int, default=5)
     parser.add_argument("--repeats", type=int, default=5, help="best of R for the replay timings")
     parser.add_argument("--tick-repeats", type=int, default=3, help="best of R for the tick loops")
+    parser.add_argument("--e2e-repeats", type=int, default=3,
+                        help="best of E for the runs with and without the Recorder (b'); 0 skips them")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory(prefix="logging_speed-") as tmp:
         folder = Path(tmp)
         ticks = bench_ticks(args.ticks, args.tick_repeats, folder)
         share = bench_run_share(list(range(1, args.seeds + 1)), folder)
+        e2e = bench_run_cost(list(range(1, args.seeds + 1)), args.e2e_repeats, folder) if args.e2e_repeats else None
         replay = bench_replay(folder / "seed1.mcap", args.repeats, folder)
     summary = {
         "machine": f"{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}",
+        "load_average": list(os.getloadavg()),
         "source": source_state(),
-        "ticks": ticks, "run_share": share, "replay": replay,
+        "ticks": ticks, "run_share": share, "run_cost_end_to_end": e2e, "replay": replay,
     }
     RESULTS.parent.mkdir(exist_ok=True)
     RESULTS.write_text(json.dumps(summary, indent=2) + "\n")
@@ -405,8 +488,16 @@ def main() -> int:
           f"{share['frame_part_of_recorder']:.0%} of it; incl. the runner's payload building and truth queries "
           f"mean {share['runner_logging_share']['mean']:.1%}")
     enc = share["image_encoding_share"]
-    print(f"    of the run: JPEG previews {enc['preview_jpeg']:.1%}, lossless PNG frames {enc['full_png']:.1%}; "
-          f"the Recorder without image encoding {share['recorder_without_images_share']['mean']:.1%}")
+    print(f"    image encoding, as a share of the run: JPEG previews {enc['preview_jpeg']:.1%}, lossless PNG frames "
+          f"{enc['full_png']:.1%} ({share['image_encoding_off_run_thread_share']:.1%} on the Recorder's worker "
+          f"thread, not in the share above); the Recorder without image encoding "
+          f"{share['recorder_without_images_share']['mean']:.1%}")
+    if e2e is not None:
+        print(f"(b') end to end, best of {e2e['repeats']}: {'seed':>4s} {'with s':>7s} {'without s':>9s} {'share':>6s}")
+        for r in e2e["runs"]:
+            print(f"    {'':26s}{r['seed']:4d} {r['logged_s']:7.2f} {r['unlogged_s']:9.2f} {r['share']:6.1%}")
+        print(f"    run time the Recorder costs, mean {e2e['share']['mean']:.1%}, max {e2e['share']['max']:.1%} "
+              f"(a difference of two noisy wall times: a cross-check of (b), not a measurement of its own)")
     print(f"(c) replay --json {replay['replay_s']:.3f} s vs bare mcap read {replay['bare_read_s']:.3f} s "
           f"(best of {args.repeats}): ratio {replay['ratio']:.2f}x (target <= {TARGET_REPLAY_RATIO:.0f}x): "
           f"{ok(replay['meets_target'])}")
