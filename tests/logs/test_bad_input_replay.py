@@ -19,7 +19,8 @@ import pytest
 
 from benchmarks.fuzz import _WEIRD_JSON, _mutate_payload, rewrite_log
 from cell.cli import main
-from logs.reader import MAX_PAYLOAD_DEPTH, LogContents, LogError, check_for, read_log
+from logs.payload_check import check_for
+from logs.reader import MAX_PAYLOAD_DEPTH, LogContents, LogError, read_log
 from logs.replay import analyse, format_summary, state_at_tick
 from logs.schemas import TOPIC_SCHEMAS, schema_for
 from logs.testing import EXAMPLE_PAYLOADS
