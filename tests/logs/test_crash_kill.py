@@ -5,8 +5,8 @@ kills it with SIGKILL a seeded random moment later, recovers the file with the C
 result with microcell's reader and with mcap's own indexed reader. benchmarks/crash_recovery.py does
 the same over more kills and moments.
 
-The last case kills a `--realtime` run at the worst moment, just before a periodic flush is due: it
-is expected to fail until the recorder flushes often enough to keep the one-second promise there.
+The last case kills a `--realtime` run at the worst moment, just before a periodic flush is due: the
+recorder flushes every 0.5 s, so even then at most about half a second is lost.
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ MAX_LAG_S = 1.0
 NS_PER_S = 1_000_000_000
 POLL_S = 0.05
 START_TIMEOUT_S = 60.0
-QUIET_S = 1.03  # a little more than the recorder's 1 s flush period
+QUIET_S = 0.48  # a little less than the recorder's 0.5 s flush period: the next flush is about due
 QUIET_TIMEOUT_S = 6.0
 
 
@@ -66,7 +66,7 @@ def _size(path: Path) -> int:
 
 
 def _wait_for_a_quiet_log(log: Path, proc: subprocess.Popen[bytes]) -> None:
-    """Wait until the log file has not grown for QUIET_S (the next flush is late), or QUIET_TIMEOUT_S."""
+    """Wait until the log file has not grown for QUIET_S (the next flush is about due), or QUIET_TIMEOUT_S."""
     size, grew = _size(log), time.monotonic()
     deadline = grew + QUIET_TIMEOUT_S
     while time.monotonic() < deadline:
