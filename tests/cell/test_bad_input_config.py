@@ -63,20 +63,25 @@ def test_a_long_bad_fault_gives_a_short_message(tmp_path: Path) -> None:
     assert "more" in str(caught.value)
 
 
+def _refused_before_writing(path: Path, config_text: str, capsys: pytest.CaptureFixture[str]) -> str:
+    """`cell run --config path` with `config_text` in it: exit 2, a "cell: error:" line, no log written."""
+    path.write_text(config_text)
+    out = path.with_suffix(".mcap")
+    assert main(["run", "--config", str(path), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("cell: error: ")
+    assert not out.exists()
+    return err
+
+
 def test_cell_run_refuses_a_bad_config_fault_before_writing_anything(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     path = tmp_path / "faults.toml"
-    path.write_text(SHORT_RUN + 'faults = ["uv-failure@later"]\n')
-    out = tmp_path / "run.mcap"
-    code = main(["run", "--config", str(path), "--out", str(out)])
-    err = capsys.readouterr().err
-    assert code == 2
-    assert err.startswith("cell: error: ")
+    err = _refused_before_writing(path, SHORT_RUN + 'faults = ["uv-failure@later"]\n', capsys)
     assert err.count("\n") == 1
     assert str(path) in err
     assert "run.faults.0" in err
-    assert not out.exists()
 
 
 @pytest.mark.parametrize("camera", ["c1", "c2", "c3"])
@@ -105,11 +110,5 @@ def test_camera_shapes_within_bounds_load(tmp_path: Path, shape: tuple[int, int]
 def test_cell_run_with_a_huge_camera_refuses_before_writing_anything(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    path = tmp_path / "huge.toml"
-    path.write_text(SHORT_RUN + "[sim.c1]\nshape = [100000, 100000]\n")
-    out = tmp_path / "run.mcap"
-    assert main(["run", "--config", str(path), "--out", str(out)]) == 2
-    err = capsys.readouterr().err
-    assert err.startswith("cell: error: ")
+    err = _refused_before_writing(tmp_path / "huge.toml", SHORT_RUN + "[sim.c1]\nshape = [100000, 100000]\n", capsys)
     assert "sim.c1.shape.0" in err
-    assert not out.exists()
