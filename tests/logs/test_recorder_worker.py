@@ -204,14 +204,20 @@ def test_the_caller_may_change_its_array_once_frame_returns(gate: threading.Even
     assert decode_image(contents.payloads("/camera/c1/preview")[0]).max() > 0
 
 
+def _break_the_png_encoder(monkeypatch: pytest.MonkeyPatch, gate: threading.Event, error: BaseException) -> None:
+    """Lossless frames fail with `error` on the worker, once `gate` is set."""
+
+    def broken(*args: Any) -> bytes:
+        assert gate.wait(10.0)
+        raise error
+
+    monkeypatch.setattr(images, "full_message", broken)
+
+
 def test_an_encoding_error_is_logged_in_place_and_raised_by_a_later_call(
     monkeypatch: pytest.MonkeyPatch, gate: threading.Event
 ) -> None:
-    def broken(*args: Any) -> bytes:
-        assert gate.wait(10.0)
-        raise ValueError("OpenCV could not PNG-encode it")
-
-    monkeypatch.setattr(images, "full_message", broken)
+    _break_the_png_encoder(monkeypatch, gate, ValueError("OpenCV could not PNG-encode it"))
     buf = io.BytesIO()
     recorder = Recorder(buf)
     recorder.frame("c1", _frame(1), 100, full=True, reason="used_by:X", preview=False)
@@ -242,11 +248,7 @@ def test_an_encoding_error_is_logged_in_place_and_raised_by_a_later_call(
 def test_an_encoding_error_found_by_close_is_raised_after_the_file_is_finished(
     monkeypatch: pytest.MonkeyPatch, gate: threading.Event
 ) -> None:
-    def broken(*args: Any) -> bytes:
-        assert gate.wait(10.0)
-        raise MemoryError("no room for the PNG")
-
-    monkeypatch.setattr(images, "full_message", broken)
+    _break_the_png_encoder(monkeypatch, gate, MemoryError("no room for the PNG"))
     buf = io.BytesIO()
     recorder = Recorder(buf)
     recorder.frame("c1", _frame(1), 100, full=True, reason="used_by:X", preview=False)
