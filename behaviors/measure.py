@@ -22,6 +22,7 @@ from behaviors.params import ProcessParams
 from devices.protocols import Frame
 from perception import attitude, circles, edges, matching
 from perception.calibration import CellCalibration
+from perception.circles import EdgeModel
 from perception.errors import PerceptionError
 
 RoiFn = Callable[[CellLeaf, Frame], Roi | None]
@@ -72,10 +73,11 @@ class MeasureCircle(JudgingLeaf):
 
     def __init__(self, name: str, frame_key: str, radius_mm: tuple[float, float], px_key: str,
                  mm_key: str, *, min_inlier_share: float = 0.6, max_rms_px: float = 1.5,
-                 roi: RoiFn | None = None, reads: tuple[str, ...] = ()) -> None:
+                 roi: RoiFn | None = None, reads: tuple[str, ...] = (), edge_model: EdgeModel = "auto") -> None:
         super().__init__(name, reads=(frame_key, *reads), writes=(px_key, mm_key))
         self.frame_key, self.radius_mm, self.px_key, self.mm_key = frame_key, radius_mm, px_key, mm_key
         self.min_inlier_share, self.max_rms_px, self.roi = min_inlier_share, max_rms_px, roi
+        self.edge_model = edge_model  # "occluding" where A is measured over B (see circles.measure_circle)
 
     def min_inlier(self, process: ProcessParams) -> float:
         return self.min_inlier_share
@@ -85,7 +87,7 @@ class MeasureCircle(JudgingLeaf):
         px_per_mm = 1000.0 / cal.c1_um_per_px
         radius_px = (self.radius_mm[0] * px_per_mm, self.radius_mm[1] * px_per_mm)
         try:
-            fit = circles.measure_circle(image, radius_px, roi=_shift(roi, origin))
+            fit = circles.measure_circle(image, radius_px, roi=_shift(roi, origin), edge_model=self.edge_model)
         except PerceptionError as error:
             return Judgement(False, "circle_not_found", str(error), self.kind)
         centre = (fit.center_px[0] + origin[0], fit.center_px[1] + origin[1])
@@ -174,7 +176,8 @@ class FitACentre(MeasureCircle):
     """
 
     def __init__(self, name: str, frame_key: str = "top/frame") -> None:
-        super().__init__(name, frame_key, (0.0, 0.0), "a/center_px", "a/center_mm_fit", reads=("b/center_px",))
+        super().__init__(name, frame_key, (0.0, 0.0), "a/center_px", "a/center_mm_fit", reads=("b/center_px",),
+                         edge_model="occluding")
 
     def min_inlier(self, process: ProcessParams) -> float:
         return process.fallback_min_inlier_share
@@ -212,7 +215,8 @@ class MatchACentre(JudgingLeaf):
 
     def judge(self, image: np.ndarray, cal: CellCalibration, process: ProcessParams,
               origin: Origin = (0, 0), roi: Roi | None = None) -> Judgement:
-        found = matching.match(image, self.template(cal, process), roi=_shift(roi, origin))
+        # A is matched over B: its inner rim may run all but coaxial with B's hole rim.
+        found = matching.match(image, self.template(cal, process), roi=_shift(roi, origin), edge_model="occluding")
         centre = [found.center_px[0] + origin[0], found.center_px[1] + origin[1]]
         return Judgement(found.ok, "" if found.ok else "match_untrusted",
                          f"{found.reason or 'trusted'} (score {found.score:.3f}, psr {found.psr:.1f}, "

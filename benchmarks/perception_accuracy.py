@@ -124,16 +124,22 @@ def _top_image(rng: np.random.Generator, source: str, kind: str, stains: str, pa
     return render_top(scene, rng), scene.a_center_px if part == "a" else scene.b_center_px
 
 
+def _edge_model(kind: str) -> str:
+    """As the tree measures: "occluding" where A is over B (its rims may run all but coaxial with B's)."""
+    return "occluding" if kind == "A_in_B" else "auto"
+
+
 def bench_circles(rng: np.random.Generator, n: int) -> list[Row]:
     rows = []
     for name, (source, kind, stains, part, radius_range) in CIRCLE_CASES.items():
         row = Row(f"circle centre: {name}", "px", [])
         row.target, limit = ("p95 <= 0.3 px", 0.3) if stains != "none" else ("p95 <= 0.1 px", 0.1)
         failures, models = 0, {"edge_peaks": 0, "occluding_edge": 0}
+        em = _edge_model(kind)
         for _ in range(n):
             image, truth = _top_image(rng, source, kind, stains, part)
             try:
-                fit, dt = _timed(lambda image=image, rr=radius_range: measure_circle(image, rr))
+                fit, dt = _timed(lambda image=image, rr=radius_range, em=em: measure_circle(image, rr, edge_model=em))
             except PerceptionError:
                 failures += 1
                 continue
@@ -156,8 +162,10 @@ def bench_circle_timing(rng: np.random.Generator, repeats: int) -> list[Row]:
     }
     rows = []
     for name, (image, radius_range) in images.items():
-        measure_circle(image, radius_range)  # warm-up
-        times = [_timed(lambda image=image, rr=radius_range: measure_circle(image, rr))[1] for _ in range(repeats)]
+        em = _edge_model("A_in_B" if name.startswith("A-in-B") else "A")
+        measure_circle(image, radius_range, edge_model=em)  # warm-up
+        times = [_timed(lambda image=image, rr=radius_range, em=em: measure_circle(image, rr, edge_model=em))[1]
+                 for _ in range(repeats)]
         row = Row(f"circle time, full frame: {name}", "ms", [1000.0 * t for t in times], times, "median <= 20 ms")
         row.met = row.time_ms() <= 20.0
         # The fastest run is what the code costs on an idle core; the median includes the machine's load.
@@ -267,14 +275,15 @@ def _match_case(rng: np.random.Generator, source: str, kind: str, stains: str) -
         frame = render_sim(random_sim_scene(rng, kind, stains), rng)
         assert frame.a_center_px is not None
         around = frame.b_center_px or frame.a_center_px
-        found, dt = _timed(lambda: match(frame.image, TEMPLATE, roi=_search_roi(around, rng)))
+        roi = _search_roi(around, rng)
+        found, dt = _timed(lambda: match(frame.image, TEMPLATE, roi=roi, edge_model=_edge_model(kind)))
         return found, math.dist(found.center_px, frame.a_center_px), dt
     scene = random_top_scene(rng, kind, stains)
     assert scene.a_center_px is not None
     around = scene.b_center_px or scene.a_center_px
     roi = _search_roi(around, rng)
     window = render_top(scene, rng, roi=roi)
-    found, dt = _timed(lambda: match(window, TEMPLATE))
+    found, dt = _timed(lambda: match(window, TEMPLATE, edge_model=_edge_model(kind)))
     truth = (scene.a_center_px[0] - roi[0], scene.a_center_px[1] - roi[1])
     return found, math.dist(found.center_px, truth), dt
 

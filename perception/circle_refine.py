@@ -75,6 +75,7 @@ _PEAK_SHARE = 0.1
 _MERGE_SIGNIFICANCE = 6.0
 _MERGE_AREA_SIGNIFICANCE = 25.0
 _MERGED_START_PX = 1.5
+_COAXIAL_START_PX = 0.6  # a coaxial second edge starts this far inside the first (toward the dark side)
 # Rays whose residual RMS exceeds this many times the median are dropped and the fit redone.
 _RAY_RMS_FACTOR = 2.0
 # A ray whose bright side is darker (or brighter) than the smooth level around the circle by this share
@@ -373,13 +374,18 @@ def fit_two_edges(
     polarity: int,
     blur_px: float,
     ray_ok: np.ndarray | None = None,
+    coaxial: bool = False,
 ) -> TwoEdgeFit | None:
     """Fit the occluding-edge model around ``circle`` = (u, v, radius) px of float32 ``img``.
 
     ``polarity`` +1: the circle's inside is dark (a hole), -1: its inside is bright. ``blur_px`` is a
     start for the circle's blur. ``ray_ok`` (bool, one per ray of the caller's even split of the
     circle, e.g. 360) marks rays whose edge agreed with the circle: others (a stain, the image border)
-    are left out. Returns None when no second edge is seen on the dark side or the model does not fit
+    are left out. ``coaxial``: a second edge is expected, possibly all but coaxial with the circle and
+    merged into it all round (A centred over a hole of its own radius, where the fine-centre servo ends:
+    the edge points are pulled by up to ~0.3 of the offset there); the model is then also started from a
+    concentric second edge when neither test below sees one (one more fit when there is none). Returns None
+    when no second edge is seen on the dark side or the model does not fit
     credibly; the caller keeps its own measurement then.
     """
     cu, cv, radius = circle
@@ -403,7 +409,7 @@ def fit_two_edges(
     g = _derivative(prof)
     start = _second_edge_start(g, theta, x, radius, polarity, blur_a)
     merged = _merged_side(g, theta, x, blur_a)
-    if start is None and merged is None:
+    if start is None and merged is None and not coaxial:
         return None
     bright_side = x >= 2.5 * blur_a + 1.0
     bright = float(np.median(prof[:, bright_side]))
@@ -431,6 +437,11 @@ def fit_two_edges(
         p0[_BU] = -polarity * _MERGED_START_PX * math.cos(merged)
         p0[_BV] = -polarity * _MERGED_START_PX * math.sin(merged)
         p0[_BR], p0[_BS], p0[_LN] = radius, 2.0 * blur_a, 0.5 * (bright + far)
+        starts.append((p0, True))
+    if coaxial and start is None and merged is None:
+        # Concentric, just inside on the dark side; as a merged start, the gain test below decides.
+        p0 = base.copy()
+        p0[_BR], p0[_BS], p0[_LN] = radius - polarity * _COAXIAL_START_PX, blur_a, 0.5 * (bright + far)
         starts.append((p0, True))
     # The model needs the fine step only near the first edge: the dark side beyond is sampled at 1 px.
     cols = np.flatnonzero((x >= -_FINE_REACH_PX) | (np.arange(x.size) % 2 == 0))

@@ -26,7 +26,8 @@ from perception.image_input import Roi, as_float_image, crop
 from perception.radial_edges import DERIVATIVE_SIGMA_PX, RayEdges, edge_width_px, ray_edge_candidates
 
 Polarity = Literal["any", "dark_inside", "bright_inside"]
-EdgeModel = Literal["auto", "single"]
+EdgeModel = Literal["auto", "occluding", "single"]
+EDGE_MODELS = ("auto", "occluding", "single")
 _POLARITY = {"any": 0, "dark_inside": 1, "bright_inside": -1}
 
 # RANSAC: a candidate within this distance of a hypothesis supports it, px. Wide enough for the coarse
@@ -149,7 +150,8 @@ def _matched_sigma_px(edges: RayEdges, inliers: np.ndarray, radius_px: float, us
 
 
 def _second_edge(
-    img: np.ndarray, edges: RayEdges, inliers: np.ndarray, circle: tuple[float, float, float], sigma_px: float
+    img: np.ndarray, edges: RayEdges, inliers: np.ndarray, circle: tuple[float, float, float], sigma_px: float,
+    *, coaxial: bool = False,
 ) -> TwoEdgeFit | None:
     """The occluding-edge refinement of `circle_refine` when a second edge runs close on the dark side.
 
@@ -157,7 +159,7 @@ def _second_edge(
     """
     width = edge_width_px(edges, edges.ray[inliers], circle[2])
     blur = math.sqrt(max(width**2 - sigma_px**2, 0.0)) if width is not None else 1.0
-    return fit_two_edges(img, circle, edges.polarity, blur)
+    return fit_two_edges(img, circle, edges.polarity, blur, coaxial=coaxial)
 
 
 def measure_circle(
@@ -181,15 +183,18 @@ def measure_circle(
     ``edge_model`` "auto": when a second edge runs within ~20 px on the circle's dark side (B's hole rim
     or counterbore seen past A's rims), the circle is the bright part's edge as it occludes the other,
     from an intensity model of both (`circle_refine`; result ``model`` "occluding_edge"); otherwise, and
-    always with "single", the circle through the subpixel edge points.
+    always with "single", the circle through the subpixel edge points. "occluding": as "auto" where a
+    second edge is expected (A over B), which may also be all but coaxial with the circle, merged into it
+    all round (A centred over B's hole of its own radius): the model is tried then too, at the price of one
+    more fit (a few ms) when there is no second edge.
     """
     r_lo, r_hi = (float(r) for r in radius_px_range)
     if not 0.0 < r_lo <= r_hi:
         raise ValueError(f"radius_px_range must be (lo, hi) with 0 < lo <= hi, got {radius_px_range}")
     if polarity not in _POLARITY:
         raise ValueError(f"polarity must be one of {sorted(_POLARITY)}, got {polarity!r}")
-    if edge_model not in ("auto", "single"):
-        raise ValueError(f"edge_model must be 'auto' or 'single', got {edge_model!r}")
+    if edge_model not in EDGE_MODELS:
+        raise ValueError(f"edge_model must be one of {EDGE_MODELS}, got {edge_model!r}")
     if n_rays < 16:
         raise ValueError(f"n_rays must be at least 16, got {n_rays}")
     full = as_float_image(image)
@@ -224,10 +229,10 @@ def _finish(
     """Pass 2 (derivative scale matched to the edge's blur, narrow window) from a first pass's circle,
     the occluding-edge model if a second edge is close, and the checks."""
     r_lo, r_hi = radius_range
-    if edge_model == "auto":
+    if edge_model in ("auto", "occluding"):
         # A second edge close on the dark side? Then the model measures the circle, from this pass's on
         # (the second pass would only re-measure the edge points the model replaces).
-        two = _second_edge(img, edges, inliers, circle, DERIVATIVE_SIGMA_PX)
+        two = _second_edge(img, edges, inliers, circle, DERIVATIVE_SIGMA_PX, coaxial=edge_model == "occluding")
         if two is not None:
             inlier_res = circle_residuals(edges.points_px[inliers], circle)
             share = max(inlier_res.size / n_rays, two.n_rays / FIT_RAYS)
@@ -286,8 +291,8 @@ def refine_circle(
     the edge points within ``search_px`` of the given circle on. Same result, errors and options."""
     if polarity not in _POLARITY:
         raise ValueError(f"polarity must be one of {sorted(_POLARITY)}, got {polarity!r}")
-    if edge_model not in ("auto", "single"):
-        raise ValueError(f"edge_model must be 'auto' or 'single', got {edge_model!r}")
+    if edge_model not in EDGE_MODELS:
+        raise ValueError(f"edge_model must be one of {EDGE_MODELS}, got {edge_model!r}")
     if not radius_px > search_px > 0.0:
         raise ValueError(f"need radius_px > search_px > 0, got {radius_px}, {search_px}")
     img, (u0, v0) = crop(as_float_image(image), roi)

@@ -26,6 +26,7 @@ import numpy as np
 from scipy.special import ndtr
 
 from perception import circles
+from perception.circles import EDGE_MODELS, EdgeModel
 from perception.errors import PerceptionError
 from perception.image_input import Roi, as_float_image, crop
 
@@ -236,6 +237,7 @@ def match(
     max_anomaly_share: float = DEFAULT_MAX_ANOMALY_SHARE,
     mask: np.ndarray | str | None = "auto",
     refine: str = "auto",
+    edge_model: EdgeModel = "auto",
 ) -> Match:
     """Find ``template`` in ``image`` (within ``roi`` = (u0, v0, u1, v1) if given): the subpixel
     position (px, full image) of the template's centre, with its NCC score and confidence figures.
@@ -251,10 +253,13 @@ def match(
     "auto": for a `RingTemplate` whose match is ok, the position is measured from A's rim from the
     match on (`circles.refine_circle`; see ``Match.refinement``; if that fails the correlation peak is
     kept, if it moves more than `MAX_REFINE_SHIFT_PX` the match is "ambiguous"); "none": the correlation
-    peak. Raises ValueError when the search region is smaller than the template or either is flat.
+    peak. ``edge_model`` is the rim refinement's (`circles.measure_circle`): "occluding" where A is
+    matched over B. Raises ValueError when the search region is smaller than the template or either is flat.
     """
     if refine not in ("auto", "none"):
         raise ValueError(f"refine must be 'auto' or 'none', got {refine!r}")
+    if edge_model not in EDGE_MODELS:
+        raise ValueError(f"edge_model must be one of {EDGE_MODELS}, got {edge_model!r}")
     ring = template if isinstance(template, RingTemplate) and template.r_inner_px > 0.0 else None
     img, (u0, v0) = crop(as_float_image(image), roi)
     tpl = as_float_image(np.asarray(template))
@@ -295,7 +300,7 @@ def match(
         reason = ""
     refined, how = center, ""
     if ring is not None and refine == "auto" and reason == "":
-        refined, how = _refine_on_rim(image, center, ring.r_inner_px, roi)
+        refined, how = _refine_on_rim(image, center, ring.r_inner_px, roi, edge_model)
         if math.dist(refined, center) > MAX_REFINE_SHIFT_PX:
             refined, how, reason = center, "", "ambiguous"
     return Match(
@@ -312,11 +317,12 @@ def match(
 
 
 def _refine_on_rim(
-    image: np.ndarray, center: tuple[float, float], r_inner_px: float, roi: Roi | None
+    image: np.ndarray, center: tuple[float, float], r_inner_px: float, roi: Roi | None, edge_model: EdgeModel
 ) -> tuple[tuple[float, float], str]:
     """A's inner rim measured from the match on: (centre px, refinement) or the match's own centre."""
     try:
-        fit = circles.refine_circle(image, center, r_inner_px, roi, polarity="dark_inside", min_inlier_share=0.5)
+        fit = circles.refine_circle(image, center, r_inner_px, roi, polarity="dark_inside", min_inlier_share=0.5,
+                                    edge_model=edge_model)
     except PerceptionError:
         return center, ""
     return fit.center_px, "occluding_rim" if fit.model == "occluding_edge" else "rim"

@@ -203,3 +203,18 @@ def test_empty_radius_window_is_a_perception_error() -> None:
     assert info.value.reason == "radius_out_of_range"
     profiles, _ = ray_profiles(image, (50.0, 50.0), np.zeros(0), 36, 10.0)
     assert profiles.shape == (36, 0)
+
+
+@pytest.mark.parametrize("offset_px", [(0.46, 0.0), (-0.3, 0.35), (0.0, -0.55)])
+def test_a_all_but_coaxial_over_b_needs_the_occluding_model(offset_px: tuple[float, float]) -> None:
+    # A centred over B's hole of its own radius (where the fine-centre servo ends): the rims merge all
+    # round, no second edge stands out, and the edge points are pulled toward B by ~0.3 of the offset.
+    rng = np.random.default_rng(31)
+    a = (640.3, 512.2)
+    scene = TopScene(a, (a[0] + offset_px[0], a[1] + offset_px[1]), blur_a_px=1.1, blur_b_px=1.0)
+    image = render_top(scene, rng)
+    fit = measure_circle(image, (128.6, 157.1), edge_model="occluding")
+    assert fit.model == "occluding_edge"
+    assert math.dist(fit.center_px, a) < 0.06
+    with pytest.raises(ValueError, match="edge_model"):
+        measure_circle(image, (128.6, 157.1), edge_model="coaxial")  # type: ignore[arg-type]

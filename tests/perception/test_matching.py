@@ -209,3 +209,18 @@ def test_bad_arguments() -> None:
         match(image, TEMPLATE, roi=_roi((640.0, 512.0)), mask=np.zeros(TEMPLATE.shape))
     with pytest.raises(ValueError, match="refine"):
         match(image, TEMPLATE, roi=_roi((640.0, 512.0)), refine="yes")
+
+
+def test_a_matched_all_but_coaxial_over_b_is_refined_by_the_occluding_model() -> None:
+    # Where the fine-centre servo ends: A within half a px of B's centre, its inner rim merged with B's hole
+    # rim all round. The plain rim refinement is pulled ~0.17 px toward B; "occluding" is not.
+    rng = np.random.default_rng(31)
+    a = (640.3, 512.2)
+    image = render_top(TopScene(a, (a[0] + 0.46, a[1]), blur_a_px=1.1, blur_b_px=1.0), rng)
+    roi = (int(a[0]) - 250, int(a[1]) - 250, int(a[0]) + 251, int(a[1]) + 251)
+    found = match(image, TEMPLATE, roi=roi, edge_model="occluding")
+    assert found.ok
+    assert found.refinement == "occluding_rim"
+    assert math.dist(found.center_px, a) < 0.06
+    with pytest.raises(ValueError, match="edge_model"):
+        match(image, TEMPLATE, roi=roi, edge_model="both")  # type: ignore[arg-type]
