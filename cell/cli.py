@@ -163,10 +163,20 @@ def _cmd_replay(args: argparse.Namespace) -> int:
     if args.json:
         _print_json(analysis)
     else:
-        sys.stdout.write(format_summary(analysis) + "\n")
+        sys.stdout.write(_terminal_safe(format_summary(analysis)) + "\n")
         if at_tick is not None:
-            sys.stdout.write(str(analysis["at_tick"].get("text", "")) + "\n")
+            sys.stdout.write(_terminal_safe(str(analysis["at_tick"].get("text", ""))) + "\n")
     return EXIT_OK
+
+
+# Control characters (C0 but newline and tab, DEL, C1): a log's strings reach the terminal through the
+# plain summary, and an escape sequence in a leaf name or reason must not drive the terminal.
+_CONTROL = {c: f"\\x{c:02x}" for c in (*range(0x00, 0x09), *range(0x0B, 0x20), *range(0x7F, 0xA0))}
+
+
+def _terminal_safe(text: str) -> str:
+    """`text` with its control characters (but newlines and tabs) shown escaped, e.g. ESC as \\x1b."""
+    return text.translate(_CONTROL)
 
 
 def _read(path: str) -> LogContents:

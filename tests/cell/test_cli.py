@@ -95,3 +95,21 @@ def test_reperceive_agrees_with_the_run_and_sees_a_stricter_config(tmp_path: Pat
     changed = json.loads(capsys.readouterr().out)
     assert changed["differing"] > 0
     assert {c["leaf"] for c in changed["changes"]} >= {"FitACentre"}
+
+
+def test_replay_shows_control_characters_of_a_log_escaped(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    # A leaf name or reason is whatever the log holds: an escape sequence must not reach the terminal.
+    from logs.recorder import Recorder
+    from logs.testing import EXAMPLE_PAYLOADS
+
+    path = tmp_path / "evil.mcap"
+    with Recorder(path) as recorder:
+        recorder.write("/tree/tick", EXAMPLE_PAYLOADS["/tree/tick"], 1)
+        recorder.write("/run/summary", {**EXAMPLE_PAYLOADS["/run/summary"], "outcome": "aborted",
+                                        "reason": "bad\x1b[2Jthing\x07", "failed_leaf": "Evil\x9bLeaf"}, 2)
+    assert main(["replay", str(path)]) == 0
+    out = capsys.readouterr().out
+    assert "\x1b" not in out
+    assert "\x07" not in out
+    assert "\x9b" not in out
+    assert "bad\\x1b[2Jthing\\x07" in out
