@@ -320,8 +320,8 @@ def bench_matching(rng: np.random.Generator, n: int, n_stained: int) -> list[Row
                 refinements[how] = refinements.get(how, 0) + 1
         ok_rate = len(errors) / n
         row = Row(f"match, accepted error: {name}", "px", errors, times, n_cases=n)
-        if stains == "none":
-            row.target, row.met = "all ok, p95 <= 0.1 px", ok_rate == 1.0 and row.stats()["p95"] <= 0.1
+        if stains == "none":  # the issue: on clean images, ok=True with an error <= 0.1 px (every one)
+            row.target, row.met = "all ok, each <= 0.1 px", ok_rate == 1.0 and row.stats()["max"] <= 0.1
         else:
             row.target = "mostly ok, never > 1 px"
             row.met = ok_rate >= 0.75 and all(e <= 1.0 for e in errors)
