@@ -110,11 +110,11 @@ def violations(case: FaultCase, result: RunResult, log_problems: list[str]) -> l
         return found  # the fault came after the part was done, or it did not hit a used device
     if result.supervisor not in ("aborted", "estopped", "failed") or not result.reason:
         found.append(f"supervisor {result.supervisor!r}, reason {result.reason!r}")
-    if truth.get("released_uncured") and case.name != "vacuum-loss":
+    if truth.get("released_uncured") and not truth.get("lost_by_fault"):
         found.append("A released before the glue was cured")
     if state.get("uv_on"):
         found.append("UV still on")
-    if not state.get("vacuum_on") and not truth.get("cured") and case.name != "vacuum-loss":
+    if not state.get("vacuum_on") and not truth.get("cured") and not truth.get("lost_by_fault"):
         found.append("vacuum off with the glue uncured")
     moving = [s for s in state.get("stages_moving", []) if not s.startswith("unknown")]
     if moving:
@@ -129,5 +129,6 @@ def summarise_row(case: FaultCase, result: RunResult, problems: list[str]) -> di
     return {"fault": case.spec, "seed": case.seed, "kind": "recoverable" if case.recoverable else "stop safely",
             "outcome": result.outcome, "supervisor": result.supervisor, "reason": result.reason,
             "failed_leaf": result.failed_leaf, "collisions": truth.get("collisions"),
-            "released_uncured": truth.get("released_uncured"), "gap_um": truth.get("gap_um"),
+            "released_uncured": truth.get("released_uncured"), "lost_by_fault": truth.get("lost_by_fault"),
+            "gap_um": truth.get("gap_um"),
             "center_um": truth.get("center_um"), "ok": not problems, "problems": problems}

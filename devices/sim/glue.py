@@ -144,4 +144,4 @@ class SimVacuum:
         b = self._world.b_pose()
         # A slides along B's floor: the shift lies in B's plane.
         shift = b.rotation @ np.array([math.cos(direction), math.sin(direction), 0.0]) * shift_um / 1000.0
-        self._world.release_a(shift if uncured else np.zeros(3), uncured=uncured)
+        self._world.release_a(shift if uncured else np.zeros(3), uncured=uncured, by_fault=True)

@@ -19,7 +19,8 @@ def assembly_truth(cfg: SimConfig, world: World, glue: Glue) -> dict[str, float 
     center_um: x-y distance between A's inner-circle centre (lower surface) and B's inner-hole centre;
     gap_um: distance of A's lower-surface centre above B's counterbore floor plane;
     depth_um: gap_um minus the target glue gap; attitude_deg: angle between A's and B's normals;
-    collisions: contact episodes of A's lower surface with B; released_uncured, bonded, cured.
+    collisions: contact episodes of A's lower surface with B; released_uncured (A let go before the cure,
+    shifted), lost_by_fault (A came off the sucker by a fault, a vacuum loss, not by a command), bonded, cured.
     """
     a, b = world.a_pose(), world.b_pose()
     center_um = math.hypot(*(a.origin_mm[:2] - b.origin_mm[:2])) * 1000.0
@@ -31,6 +32,7 @@ def assembly_truth(cfg: SimConfig, world: World, glue: Glue) -> dict[str, float 
         "attitude_deg": float(angle_between_deg(a.normal, b.normal)),
         "collisions": int(world.collisions),
         "released_uncured": bool(world.released_uncured),
+        "lost_by_fault": bool(world.lost_by_fault),
         "bonded": bool(glue.bonded),
         "cured": bool(glue.cured),
     }

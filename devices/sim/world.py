@@ -58,6 +58,7 @@ class World:
         self._a_slip_mm = np.zeros(3)  # A's displacement on the sucker from contacts (world)
         self._a_on_b: Pose | None = None  # A's pose in B's frame once it no longer follows W4
         self.released_uncured = False
+        self.lost_by_fault = False  # A came off the sucker by a fault (vacuum loss), not by a command
         self.collisions = 0
         self._in_contact = False
         self._b0 = Pose(np.asarray(trial.b_floor_center_mm, dtype=float), np.asarray(trial.b_rotation))
@@ -133,10 +134,12 @@ class World:
         if self._a_on_b is None:
             self._a_on_b = self.b_pose().relative(self.a_pose())
 
-    def release_a(self, shift_mm: np.ndarray, uncured: bool) -> None:
-        """The sucker lets go: A moves by `shift_mm` (world) and rides on B from now on."""
+    def release_a(self, shift_mm: np.ndarray, uncured: bool, by_fault: bool = False) -> None:
+        """The sucker lets go (commanded, or `by_fault`: a vacuum loss): A moves by `shift_mm` (world) and
+        rides on B from now on."""
         if self._a_on_b is not None:
             return
+        self.lost_by_fault = by_fault
         if uncured:
             self.released_uncured = True
             self._a_slip_mm = self._a_slip_mm + shift_mm

@@ -8,8 +8,8 @@ from devices.protocols import InterlockError
 from devices.sim import SimCell, SimConfig
 from tests.devices.helpers import FLAT, FLAT_NO_STEP_LIMIT, a_center, b_center, move_a_to, oracle_insert, settle
 
-TRUTH_KEYS = {"center_um", "depth_um", "gap_um", "attitude_deg", "collisions", "released_uncured", "bonded",
-              "cured"}
+TRUTH_KEYS = {"center_um", "depth_um", "gap_um", "attitude_deg", "collisions", "released_uncured", "lost_by_fault",
+              "bonded", "cured"}
 
 
 def frames(cell: SimCell, clock: SimClock) -> list[np.ndarray]:
@@ -56,6 +56,7 @@ def test_truth_keys_and_start_state() -> None:
     assert truth["bonded"] is False
     assert truth["cured"] is False
     assert truth["released_uncured"] is False
+    assert truth["lost_by_fault"] is False
     assert all(isinstance(v, float) for v in cell.truth_state().values())
     nominal = cell.nominal
     assert nominal.a_center_xy_mm == (3.0, 2.0)
@@ -243,6 +244,7 @@ def test_forced_release_shifts_a() -> None:
     shift_um = np.linalg.norm(a_center(cell) - before) * 1000.0
     assert 5.0 <= shift_um <= 20.0
     assert cell.truth()["released_uncured"]
+    assert cell.truth()["lost_by_fault"]  # the part came off the sucker: not the cell's doing
     cell.w4.move_to({"z": cell.w4.target()["z"] + 1.0})
     settle(clock, cell.w4)
     assert np.linalg.norm(a_center(cell) - before) * 1000.0 == pytest.approx(shift_um)
