@@ -51,6 +51,7 @@ from mcap.reader import make_reader
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from benchmarks.source_state import source_state  # noqa: E402
 from logs.reader import LogError, read_log  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / "results" / "crash_recovery.json"
@@ -59,18 +60,6 @@ REALTIME_KILL_WINDOW_S = (1.5, 12.0)
 MAX_LAG_S = 1.0
 NS_PER_S = 1_000_000_000
 CHECKER = Path(os.environ.get("MCAP_CHECK_DIR", "/tmp/mcap_check")) / "check.mjs"
-
-
-def source_state() -> dict[str, Any]:
-    """The git commit measured, and the files of the runtime packages that differ from it."""
-    root = Path(__file__).resolve().parents[1]
-
-    def git(*args: str) -> str:
-        done = subprocess.run(["git", *args], cwd=root, capture_output=True, text=True, check=False)
-        return done.stdout if done.returncode == 0 else ""
-
-    changed = git("status", "--porcelain", "--", "cell", "logs", "behaviors", "devices", "perception")
-    return {"commit": git("rev-parse", "HEAD").strip(), "uncommitted": [line[3:] for line in changed.splitlines()]}
 
 
 def cell_command() -> list[str]:

@@ -47,6 +47,7 @@ from py_trees.common import Status
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from benchmarks.source_state import source_state  # noqa: E402
 from cell.config import CellConfig  # noqa: E402
 from cell.ticklog import VisitRecorder  # noqa: E402
 from logs.recorder import Recorder  # noqa: E402
@@ -64,18 +65,6 @@ with open(sys.argv[1], "rb") as f:
     n = sum(1 for _ in make_reader(f).iter_messages())
 print(n)
 """
-
-
-def source_state() -> dict[str, Any]:
-    """The git commit measured, and the files of the runtime packages that differ from it."""
-    root = Path(__file__).resolve().parents[1]
-
-    def git(*args: str) -> str:
-        done = subprocess.run(["git", *args], cwd=root, capture_output=True, text=True, check=False)
-        return done.stdout if done.returncode == 0 else ""
-
-    changed = git("status", "--porcelain", "--", "cell", "logs", "behaviors", "devices", "perception")
-    return {"commit": git("rev-parse", "HEAD").strip(), "uncommitted": [line[3:] for line in changed.splitlines()]}
 
 
 # --- (a) a synthetic tree of the assembly tree's size ------------------------------------------
