@@ -17,6 +17,7 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -118,39 +119,37 @@ def _mcap_indexed_count(path: Path) -> int:
         return count
 
 
-@pytest.mark.parametrize("trial", range(3))
-def test_a_killed_run_recovers_every_tick_but_the_last_second(tmp_path: Path, trial: int) -> None:
-    rng = random.Random(7_000 + trial)
-    seed = 1 + trial
-    log, out = tmp_path / "killed.mcap", tmp_path / "recovered.mcap"
-    with subprocess.Popen(_cell("run", "--seed", str(seed), "--out", str(log)),
+def _run_and_kill(run_args: list[str], log: Path, wait: Callable[[subprocess.Popen[bytes]], None]) -> int:
+    """Start `cell run ARGS --out log`, wait for its first tick and then for `wait(proc)`, SIGKILL it; the
+    wall time of the kill (ns)."""
+    with subprocess.Popen(_cell("run", *run_args, "--out", str(log)),
                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL) as proc:
         try:
             _wait_for_first_tick(log, proc)
-            time.sleep(rng.uniform(0.0, 0.8))
+            wait(proc)
             kill_ns = _kill(proc)
         finally:
             if proc.poll() is None:
                 proc.kill()
             proc.wait(timeout=30)
     assert proc.returncode == -signal.SIGKILL
+    return kill_ns
+
+
+@pytest.mark.parametrize("trial", range(3))
+def test_a_killed_run_recovers_every_tick_but_the_last_second(tmp_path: Path, trial: int) -> None:
+    rng = random.Random(7_000 + trial)
+    seed = 1 + trial
+    log, out = tmp_path / "killed.mcap", tmp_path / "recovered.mcap"
+    delay_s = rng.uniform(0.0, 0.8)
+    kill_ns = _run_and_kill(["--seed", str(seed)], log, lambda proc: time.sleep(delay_s))
     lag_s = _recover_and_check(log, out, kill_ns)
     assert lag_s <= MAX_LAG_S, f"the last recovered tick is {lag_s:.3f} s older than the kill"
 
 
 def test_a_realtime_run_killed_just_before_a_flush_loses_at_most_a_second(tmp_path: Path) -> None:
     log, out = tmp_path / "killed.mcap", tmp_path / "recovered.mcap"
-    with subprocess.Popen(_cell("run", "--seed", "1", "--realtime", "--out", str(log)),
-                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL) as proc:
-        try:
-            _wait_for_first_tick(log, proc)
-            _wait_for_a_quiet_log(log, proc)
-            kill_ns = _kill(proc)
-        finally:
-            if proc.poll() is None:
-                proc.kill()
-            proc.wait(timeout=30)
-    assert proc.returncode == -signal.SIGKILL
+    kill_ns = _run_and_kill(["--seed", "1", "--realtime"], log, lambda proc: _wait_for_a_quiet_log(log, proc))
     lag_s = _recover_and_check(log, out, kill_ns)
     if lag_s > MAX_LAG_S:
         raise LagExceededError(f"the last recovered tick is {lag_s:.3f} s older than the kill")
