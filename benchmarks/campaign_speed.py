@@ -1,8 +1,9 @@
 """Campaign throughput: the same trials on the local pool and on Dask, with 1 and 2 workers.
 
-    python benchmarks/campaign_speed.py [N_TRIALS] [--seed S]
+    python benchmarks/campaign_speed.py [N_TRIALS] [--seed S] [--rounds R]
 
-Runs one campaign of N trials (default 8, seed 1, default config) per engine and worker count, the way
+Runs one campaign of N trials (default 8, seed 1, default config) per engine and worker count, R rounds
+of all of them interleaved (default 2; ratios are taken within a round, their median reported), the way
 `cell campaign` runs it (pool or LocalCluster start-up included), and reports trials per wall minute, the
 speed-up from 1 to 2 workers, the wall time per simulated assembly (inside the trial, and campaign wall x
 workers / trials), the CPU time per assembly and the share of the workers' cores the trials got. Dask runs
@@ -18,6 +19,7 @@ import importlib.util
 import json
 import os
 import platform
+import statistics
 import sys
 import tempfile
 from pathlib import Path
@@ -68,20 +70,31 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("n", type=int, nargs="?", default=8)
     parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--rounds", type=int, default=2,
+                        help="rounds of (every engine x 1 and 2 workers), interleaved: this machine's speed drifts "
+                             "between runs, so ratios are taken within a round and their median reported")
     args = parser.parse_args()
     engines = ["local"] + (["dask"] if importlib.util.find_spec("distributed") else [])
     load_before = os.getloadavg()
     rows, prints = [], []
-    for engine in engines:
-        for workers in (1, 2):
-            row, fingerprint = _one(engine, workers, args.n, args.seed)
-            rows.append(row)
-            prints.append(fingerprint)
+    for round_index in range(args.rounds):
+        for engine in engines:
+            for workers in (1, 2):
+                row, fingerprint = _one(engine, workers, args.n, args.seed)
+                rows.append({"round": round_index, **row})
+                prints.append(fingerprint)
     load_after = os.getloadavg()
-    speedup = {}
-    for engine in engines:
-        one, two = (next(r for r in rows if r["engine"] == engine and r["workers"] == w) for w in (1, 2))
-        speedup[engine] = round(two["trials_per_wall_minute"] / one["trials_per_wall_minute"], 2)
+
+    def of(round_index: int, engine: str, workers: int) -> dict[str, Any]:
+        return next(r for r in rows if (r["round"], r["engine"], r["workers"]) == (round_index, engine, workers))
+
+    rounds = range(args.rounds)
+    speedup = {engine: round(statistics.median(of(k, engine, 2)["trials_per_wall_minute"]
+                                                / of(k, engine, 1)["trials_per_wall_minute"] for k in rounds), 2)
+               for engine in engines}
+    cpu_vs_local = {engine: round(statistics.median(of(k, engine, 1)["cpu_per_assembly_s"]
+                                                     / of(k, "local", 1)["cpu_per_assembly_s"] for k in rounds), 2)
+                    for engine in engines}
     summary = {
         "machine": f"{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}",
         "load_average_1_5_15_min": {"before": [round(x, 2) for x in load_before],
@@ -89,13 +102,16 @@ def main() -> int:
         "trials": args.n, "seed": args.seed, "engines": engines,
         "dask_installed": "dask" in engines,
         "runs": rows,
+        "rounds": args.rounds,
         "speedup_1_to_2_workers": speedup,
+        "cpu_per_assembly_vs_local_1_worker": cpu_vs_local,
         "identical_results_across_runs": all(p == prints[0] for p in prints),
         "note": "campaign wall includes starting the pool / LocalCluster; in-trial wall is run_assembly alone",
     }
     RESULTS.parent.mkdir(exist_ok=True)
     RESULTS.write_text(json.dumps(summary, indent=2) + "\n")
-    print(f"speed-up 1 -> 2 workers: {speedup}; identical results: {summary['identical_results_across_runs']}")
+    print(f"speed-up 1 -> 2 workers (median over {args.rounds} rounds): {speedup}; cpu per assembly against the "
+          f"local pool's: {cpu_vs_local}; identical results: {summary['identical_results_across_runs']}")
     print(f"load average before {summary['load_average_1_5_15_min']['before']}, "
           f"after {summary['load_average_1_5_15_min']['after']} ({os.cpu_count()} cores)")
     print(f"written to {RESULTS}")
