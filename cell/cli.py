@@ -69,11 +69,14 @@ def _pause_spec(text: str) -> tuple[float, float]:
 def _cmd_run(args: argparse.Namespace) -> int:
     import signal
 
+    from cell.config import with_overrides
     from cell.runner import Run
     from devices.sim.faults import parse_fault
     from perception.calibration import CalibrationError
 
     config = load_config(args.config)
+    if args.profile:  # the logged config (metadata) holds it, so replay and rerun see the profile run
+        config = with_overrides(config, {"run.profile": args.profile})
     try:
         faults = [spec for spec in args.fault if parse_fault(spec)]
     except ValueError as error:
@@ -346,6 +349,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--config", help="TOML config file")
     run.add_argument("--seed", type=int, default=1, help="trial seed (initial poses, stains, noise)")
     run.add_argument("--out", help="MCAP log to write (default runs/run-seed<N>.mcap)")
+    run.add_argument("--profile", choices=("optimised", "paper"),
+                     help="the assembly sequence, instead of the config's [run] profile")
     run.add_argument("--fault", action="append", default=[], metavar="SPEC",
                      help="inject a fault: name[@time_s][:device], e.g. stain, ltmi-dropout@40")
     run.add_argument("--realtime", action="store_true", help="pace the run at wall-clock speed")

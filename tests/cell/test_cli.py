@@ -113,3 +113,15 @@ def test_replay_shows_control_characters_of_a_log_escaped(tmp_path: Path, capsys
     assert "\x07" not in out
     assert "\x9b" not in out
     assert "bad\\x1b[2Jthing\\x07" in out
+
+
+def test_run_profile_option_runs_the_papers_sequence_and_logs_it(tmp_path: Path,
+                                                                  capsys: pytest.CaptureFixture[str]) -> None:
+    from logs.reader import read_log
+
+    out = tmp_path / "paper.mcap"
+    assert main(["run", "--profile", "paper", "--seed", "4", "--json", "--out", str(out)]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert "refocus" in result["stages"]  # a stage of the paper's sequence only
+    logged = json.loads(read_log(out).metadata["config"]["json"])
+    assert logged["run"]["profile"] == "paper"  # so that replay and rerun see what ran
