@@ -56,6 +56,7 @@ class GrabFrame(CellLeaf):
             self.feedback_message = f"frame lost ({self._lost}), retaking"
             self.camera.trigger()
             return Status.RUNNING
+        _check_frame(self.camera_name, frame)
         self.ctx.emit_frame(self.camera_name, frame.image)
         self._frames.append(frame)
         if len(self._frames) < max(self.average_frames, self.keep_frames):
@@ -69,3 +70,14 @@ class GrabFrame(CellLeaf):
             return self._frames[0]
         mean = np.mean([f.image for f in self._frames], axis=0)
         return replace(self._frames[-1], image=np.clip(np.rint(mean), 0, 255).astype(np.uint8))
+
+
+def _check_frame(camera: str, frame: object) -> None:
+    """A driver's frame must be a Frame with a non-empty 2-D uint8 image (devices.protocols): anything else
+    (a float image with NaNs, an empty or colour array, None) is DeviceError "bad_frame" naming what came,
+    so the run ends in the safe stop with the camera's name instead of a software fault in perception."""
+    image = getattr(frame, "image", None)
+    if not isinstance(image, np.ndarray) or image.ndim != 2 or image.dtype != np.uint8 or image.size == 0:
+        shape = getattr(image, "shape", None)
+        kind = getattr(image, "dtype", type(image).__name__)
+        raise DeviceError(camera, "bad_frame", f"expected a non-empty 2-D uint8 image, got shape {shape} of {kind}")

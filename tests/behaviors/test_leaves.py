@@ -66,6 +66,18 @@ def test_grab_frame_lets_a_dead_camera_fault() -> None:
         tick_until_done(GrabFrame("Grab", "c1", "top/frame"), ctx)
 
 
+@pytest.mark.parametrize("image", [np.full((8, 8), np.nan), np.zeros((0, 8), np.uint8),
+                                   np.zeros((8, 8, 3), np.uint8), np.full((8, 8), 7.0)])
+def test_grab_frame_refuses_a_frame_that_is_no_uint8_image(image: np.ndarray) -> None:
+    # NaN or empty images from a driver: a device fault naming the camera, never a crash in perception.
+    clock = SimClock()
+    camera = FakeCamera("c1", [image], (8, 8), clock=clock)
+    ctx = make_context(clock=clock, devices=fake_cell(clock, c1=camera))
+    with pytest.raises(DeviceError, match="c1: bad_frame: expected a non-empty 2-D uint8 image") as caught:
+        tick_until_done(GrabFrame("Grab", "c1", "top/frame"), ctx)
+    assert caught.value.code == "bad_frame"
+
+
 def test_ltmi_point_guides_w1_by_the_calibrated_offset_and_returns_the_world_point() -> None:
     clock = SimClock()
     ctx = make_context(clock=clock, devices=fake_cell(clock, ltmi=FakeLtmi([0.012], clock=clock)))

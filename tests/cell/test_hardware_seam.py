@@ -11,6 +11,7 @@ import dataclasses
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 
 from cell.config import CellConfig, ConfigError, config_from_dict
@@ -84,3 +85,33 @@ def test_a_preparation_with_non_finite_numbers_is_refused() -> None:
     with pytest.raises(ConfigError, match="a_top_z_mm"):
         config_from_dict({"run": {"preparation": {"a_center_xy_mm": [3, 2], "a_top_z_mm": float("nan"),
                                                   "b_center_xy_mm": [0, 0], "b_floor_z_mm": 0}}})
+
+
+class _NanCamera:
+    """A camera driver gone wrong: the simulated camera's frames, as float images full of NaN."""
+
+    def __init__(self, camera: Any) -> None:
+        self._camera = camera
+        self.name, self.shape = camera.name, camera.shape
+
+    def __getattr__(self, attribute: str) -> Any:
+        return getattr(self._camera, attribute)
+
+    def read_frame(self) -> Any:
+        frame = self._camera.read_frame()
+        return dataclasses.replace(frame, image=np.full(frame.image.shape, np.nan))
+
+
+def test_nan_frames_from_a_driver_end_the_run_in_the_safe_stop(tmp_path: Path) -> None:
+    def nan_top_camera(options: dict[str, Any], clock: Clock) -> CellDevices:
+        devices = _hardware_like(options, clock)
+        return dataclasses.replace(devices, c1=_NanCamera(devices.c1))
+
+    out = tmp_path / "nan.mcap"
+    with registered("nan-camera", nan_top_camera):
+        result = Run(_config().model_copy(update={"devices": {"driver": "nan-camera"}}), SEED, out).execute()
+    assert result.outcome == "aborted"
+    assert result.reason == "fault:c1:bad_frame"
+    assert result.final_state["vacuum_on"]
+    assert not result.final_state["uv_on"]
+    assert read_log(out).indexed
