@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 
 from py_trees.common import Status
 
 from behaviors.geometry import ltmi_w1_target_mm
 from behaviors.leaf import CellLeaf
+from devices.protocols import DeviceError
 
 PointFn = Callable[[CellLeaf, int], tuple[float, float]]
 
@@ -58,6 +60,10 @@ class MeasureLtmiPoint(CellLeaf):
         if reading.height_mm is None:
             self.attempt += 1
             return self.fail("ltmi_no_reading", f"no reading at {self._target} ({reading.reason})")
+        if not isinstance(reading.height_mm, (int, float)) or not math.isfinite(reading.height_mm):
+            # A driver's NaN or inf is no measurement: a device fault, not a number fed to the controllers.
+            raise DeviceError("ltmi", "bad_reading",
+                              f"expected a finite height in mm or None, got {reading.height_mm!r}")
         self._heights.append(reading.height_mm)
         if len(self._heights) < self.samples:
             ltmi.trigger()

@@ -78,6 +78,14 @@ def test_grab_frame_refuses_a_frame_that_is_no_uint8_image(image: np.ndarray) ->
     assert caught.value.code == "bad_frame"
 
 
+@pytest.mark.parametrize("height_mm", [float("nan"), float("inf")])
+def test_ltmi_point_refuses_a_non_finite_reading(height_mm: float) -> None:
+    clock = SimClock()
+    ctx = make_context(clock=clock, devices=fake_cell(clock, ltmi=FakeLtmi([height_mm], clock=clock)))
+    with pytest.raises(DeviceError, match="ltmi: bad_reading: expected a finite height"):
+        tick_until_done(MeasureLtmiPoint("P1", lambda _leaf, _attempt: (1.0, 2.0), "a/p1"), ctx)
+
+
 def test_ltmi_point_guides_w1_by_the_calibrated_offset_and_returns_the_world_point() -> None:
     clock = SimClock()
     ctx = make_context(clock=clock, devices=fake_cell(clock, ltmi=FakeLtmi([0.012], clock=clock)))
