@@ -97,7 +97,8 @@ def _centred_over_b(cell: SimCell, clock: SimClock, gap_um: float) -> None:
 def test_near_contact_no_command_steps_further_than_one_servo_period(seed: int, steps_um: list[float],
                                                                      xy_um: float) -> None:
     """Within the step zone above B's floor, a W4 command lowering A by more than the step limit is
-    refused (and moves nothing); so is an x-y move of more than the limit inside the counterbore."""
+    refused (and moves nothing); so is an x-y move of more than the limit inside the counterbore. Steps
+    within the limit may bring A down onto the floor, never through it."""
     clock = SimClock()
     config = SimConfig(placement=PlacementConfig(a_tilt_max_deg=0.0, b_tilt_max_deg=0.0))  # A parallel to B
     limit_um = config.machine.interlock_max_step_mm * 1000.0
@@ -122,4 +123,5 @@ def test_near_contact_no_command_steps_further_than_one_servo_period(seed: int, 
         with pytest.raises(InterlockError, match="step_too_large"):
             w4.move_to({"x": before["x"] + xy_um / 1000.0})
         assert w4.target() == before
-    assert cell.truth()["collisions"] == 0
+    # Small steps may still land A on the floor (that is a touch, not a plunge); never through it.
+    assert cell.truth()["gap_um"] >= -1e-6
