@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Literal
+from typing import Literal, get_args
 
 import numpy as np
 
@@ -27,7 +27,13 @@ from perception.radial_edges import DERIVATIVE_SIGMA_PX, RayEdges, edge_width_px
 
 Polarity = Literal["any", "dark_inside", "bright_inside"]
 EdgeModel = Literal["auto", "occluding", "single"]
-EDGE_MODELS = ("auto", "occluding", "single")
+EDGE_MODELS: tuple[str, ...] = get_args(EdgeModel)
+
+
+def check_edge_model(edge_model: str) -> None:
+    """ValueError unless `edge_model` is one of EDGE_MODELS."""
+    if edge_model not in EDGE_MODELS:
+        raise ValueError(f"edge_model must be one of {EDGE_MODELS}, got {edge_model!r}")
 _POLARITY = {"any": 0, "dark_inside": 1, "bright_inside": -1}
 
 # RANSAC: a candidate within this distance of a hypothesis supports it, px. Wide enough for the coarse
@@ -193,8 +199,7 @@ def measure_circle(
         raise ValueError(f"radius_px_range must be (lo, hi) with 0 < lo <= hi, got {radius_px_range}")
     if polarity not in _POLARITY:
         raise ValueError(f"polarity must be one of {sorted(_POLARITY)}, got {polarity!r}")
-    if edge_model not in EDGE_MODELS:
-        raise ValueError(f"edge_model must be one of {EDGE_MODELS}, got {edge_model!r}")
+    check_edge_model(edge_model)
     if n_rays < 16:
         raise ValueError(f"n_rays must be at least 16, got {n_rays}")
     full = as_float_image(image)
@@ -291,8 +296,7 @@ def refine_circle(
     the edge points within ``search_px`` of the given circle on. Same result, errors and options."""
     if polarity not in _POLARITY:
         raise ValueError(f"polarity must be one of {sorted(_POLARITY)}, got {polarity!r}")
-    if edge_model not in EDGE_MODELS:
-        raise ValueError(f"edge_model must be one of {EDGE_MODELS}, got {edge_model!r}")
+    check_edge_model(edge_model)
     if not radius_px > search_px > 0.0:
         raise ValueError(f"need radius_px > search_px > 0, got {radius_px}, {search_px}")
     img, (u0, v0) = crop(as_float_image(image), roi)

@@ -26,7 +26,7 @@ import numpy as np
 from scipy.special import ndtr
 
 from perception import circles
-from perception.circles import EDGE_MODELS, EdgeModel
+from perception.circles import EdgeModel
 from perception.errors import PerceptionError
 from perception.image_input import Roi, as_float_image, crop
 
@@ -258,8 +258,7 @@ def match(
     """
     if refine not in ("auto", "none"):
         raise ValueError(f"refine must be 'auto' or 'none', got {refine!r}")
-    if edge_model not in EDGE_MODELS:
-        raise ValueError(f"edge_model must be one of {EDGE_MODELS}, got {edge_model!r}")
+    circles.check_edge_model(edge_model)
     ring = template if isinstance(template, RingTemplate) and template.r_inner_px > 0.0 else None
     img, (u0, v0) = crop(as_float_image(image), roi)
     tpl = as_float_image(np.asarray(template))

@@ -300,7 +300,8 @@ class World:
         if pen > 0.0 or tilted:
             self._a_slip_mm = self._a_slip_mm + b1.normal * pen
 
-    def _check_step(self, stage: SimStage, a_now: np.ndarray, a_goal: np.ndarray, b_top_z: float) -> None:
+    def _check_step(self, stage: SimStage, a_now: np.ndarray, a_goal: np.ndarray, b: Pose,
+                    b_top_z: float) -> None:
         """Refuse (InterlockError "step_too_large") a W4 command that, near contact, travels further than one
         servo period's step: lowering A by more than `interlock_max_step_mm` within `interlock_step_zone_mm`
         of B's counterbore floor, or moving A that far in x-y while A is inside B's counterbore.
@@ -308,7 +309,6 @@ class World:
         The travel is counted from the higher of where A is and where the last command sends it, so that a
         stage still on its way down cannot be chained into one long plunge."""
         m = self._cfg.machine
-        b = self.b_pose()
         last = self._held_origin(self._w4_vector(stage.target()))
 
         def gap_mm(point: np.ndarray) -> float:
@@ -369,4 +369,4 @@ class World:
                 f"while A is {max(off_now, off_goal) * 1000:.0f} um off B's centre in x-y "
                 f"(limit {m.interlock_xy_tolerance_mm * 1000:.0f} um): align x-y first",
             )
-        self._check_step(stage, a_now, a_goal, b_top_z)
+        self._check_step(stage, a_now, a_goal, b, b_top_z)
