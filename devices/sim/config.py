@@ -20,6 +20,28 @@ Level = Annotated[float, Field(ge=0.0, le=255.0)]
 SmallAngleDeg = Annotated[float, Field(ge=-10.0, le=10.0)]
 """A small fixed machine angle (axis misalignment, camera rotation), deg."""
 
+CoordMm = Annotated[float, Field(ge=-1000.0, le=1000.0)]
+"""A position in a cell's frame or a soft limit, mm (deg for a rotary axis): within +-1000 (a micro-assembly
+cell's stages travel tens of mm; the bound keeps every sum of positions and every travel time finite)."""
+
+Direction = Annotated[float, Field(ge=-1.0, le=1.0)]
+"""A component of a direction vector (normalised where it is used)."""
+
+ShiftUm = Annotated[float, Field(ge=0.0, le=1000.0)]
+"""A small displacement, um: at most 1 mm (the parts are a few mm wide)."""
+
+ShakePx = Annotated[float, Field(ge=0.0, le=100.0)]
+"""An image offset of a shaken frame, px: at most 100."""
+
+OnW1Mm = Annotated[float, Field(ge=-100.0, le=100.0)]
+"""An offset between two devices mounted on W1, mm: within +-100."""
+
+StainCount = Annotated[int, Field(ge=0, le=50)]
+"""A number of stains on A: at most 50 (each one is painted on every C1 frame)."""
+
+StainDiameterUm = Annotated[float, Field(ge=0.0, le=1000.0)]
+"""A stain's diameter, um: at most 1 mm (A's ring is 1 mm wide)."""
+
 MIN_IMAGE_PX, MAX_IMAGE_PX = 16, 8192
 ImagePx = Annotated[int, Field(ge=MIN_IMAGE_PX, le=MAX_IMAGE_PX)]
 """One dimension of a camera image, px: from 16 (the smallest the perception works on) to 8192 (a frame of
@@ -36,13 +58,20 @@ class AxisConfig(BaseModel):
 
     model_config = _STRICT
 
-    speed_per_s: float = Field(default=1.0, gt=0.0, le=100.0, description="travel speed, unit/s")
-    resolution: float = Field(default=1e-4, gt=0.0, le=0.1, description="command quantum, unit")
+    speed_per_s: float = Field(
+        default=1.0, ge=1e-3, le=100.0,
+        description="travel speed, unit/s: 1 um/s (a piezo creep) to 100 mm/s (a fast linear stage); a move's "
+                    "duration is distance / speed, so the lower bound keeps it finite",
+    )
+    resolution: float = Field(
+        default=1e-4, ge=1e-7, le=0.1,
+        description="command quantum, unit: 0.1 nm (a piezo) to 0.1 mm; targets are divided by it",
+    )
     repeatability_sigma: float = Field(
         default=3e-4, ge=0.0, le=0.1, description="Gaussian landing error per completed move, unit"
     )
-    min: float = Field(default=-20.0, description="soft limit, unit")
-    max: float = Field(default=20.0, description="soft limit, unit")
+    min: CoordMm = Field(default=-20.0, description="soft limit, unit (within +-1000)")
+    max: CoordMm = Field(default=20.0, description="soft limit, unit (within +-1000)")
 
     @model_validator(mode="after")
     def _check_limits(self) -> AxisConfig:
@@ -97,13 +126,14 @@ class PartsConfig(BaseModel):
 
     model_config = _STRICT
 
-    a_inner_radius_mm: float = Field(default=0.500, gt=0.0, le=10.0)
-    a_outer_radius_mm: float = Field(default=1.500, gt=0.0, le=10.0)
-    a_thickness_mm: float = Field(default=0.030, gt=0.0, le=1.0)
-    b_hole_radius_mm: float = Field(default=0.500, gt=0.0, le=10.0)
-    b_counterbore_radius_mm: float = Field(default=1.525, gt=0.0, le=10.0)
-    b_counterbore_depth_mm: float = Field(default=0.060, gt=0.0, le=1.0)
-    b_outer_radius_mm: float = Field(default=4.0, gt=0.0, le=20.0)
+    # Micro-parts: radii from 10 um to 10 mm, thicknesses and depths from 5 um to 1 mm.
+    a_inner_radius_mm: float = Field(default=0.500, ge=0.01, le=10.0)
+    a_outer_radius_mm: float = Field(default=1.500, ge=0.01, le=10.0)
+    a_thickness_mm: float = Field(default=0.030, ge=0.005, le=1.0)
+    b_hole_radius_mm: float = Field(default=0.500, ge=0.01, le=10.0)
+    b_counterbore_radius_mm: float = Field(default=1.525, ge=0.01, le=10.0)
+    b_counterbore_depth_mm: float = Field(default=0.060, ge=0.005, le=1.0)
+    b_outer_radius_mm: float = Field(default=4.0, ge=0.01, le=20.0)
 
     @model_validator(mode="after")
     def _check_nesting(self) -> PartsConfig:
@@ -125,10 +155,10 @@ class PlacementConfig(BaseModel):
 
     model_config = _STRICT
 
-    a_nominal_lower_center_mm: tuple[float, float, float] = (3.0, 2.0, 1.5)
+    a_nominal_lower_center_mm: tuple[CoordMm, CoordMm, CoordMm] = (3.0, 2.0, 1.5)
     a_offset_max_mm: float = Field(default=0.2, ge=0.0, le=2.0, description="uniform +- per axis")
     a_tilt_max_deg: float = Field(default=1.5, ge=0.0, le=5.0, description="uniform +- about x and y")
-    b_nominal_floor_center_mm: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    b_nominal_floor_center_mm: tuple[CoordMm, CoordMm, CoordMm] = (0.0, 0.0, 0.0)
     b_offset_xy_max_mm: float = Field(default=0.2, ge=0.0, le=2.0, description="uniform +- in x and y")
     b_offset_z_max_mm: float = Field(default=0.02, ge=0.0, le=1.0, description="uniform +- in z")
     b_tilt_max_deg: float = Field(default=2.0, ge=0.0, le=5.0, description="uniform +- about x and y")
@@ -146,10 +176,11 @@ class StainConfig(BaseModel):
     model_config = _STRICT
 
     rate: float = Field(default=0.10, ge=0.0, le=1.0, description="share of trials with stains")
-    count: tuple[int, int] = (1, 3)
-    diameter_um: tuple[float, float] = (20.0, 100.0)
-    fault_count: tuple[int, int] = (3, 6)
-    fault_diameter_um: tuple[float, float] = (60.0, 150.0)
+    count: tuple[StainCount, StainCount] = (1, 3)
+    """(min, max) stains of a trial with stains, each 0..50."""
+    diameter_um: tuple[StainDiameterUm, StainDiameterUm] = (20.0, 100.0)
+    fault_count: tuple[StainCount, StainCount] = (3, 6)
+    fault_diameter_um: tuple[StainDiameterUm, StainDiameterUm] = (60.0, 150.0)
     fault_rim_spread_um: float = Field(
         default=40.0, ge=0.0, le=500.0, description="forced stains lie within +- this of A's inner rim"
     )
@@ -171,20 +202,21 @@ class MachineConfig(BaseModel):
 
     model_config = _STRICT
 
-    w4_start_mm: tuple[float, float, float] = (10.0, 10.0, 5.0)
+    w4_start_mm: tuple[CoordMm, CoordMm, CoordMm] = (10.0, 10.0, 5.0)
     w4_axes_rotation_deg: tuple[SmallAngleDeg, SmallAngleDeg, SmallAngleDeg] = (0.03, 0.03, 0.5)
     """W4's axes against W1's: rotation about x, y, z (applied z after y after x)."""
 
-    w5_pivot_mm: tuple[float, float, float] = (0.0, 0.0, -0.5)
+    w5_pivot_mm: tuple[CoordMm, CoordMm, CoordMm] = (0.0, 0.0, -0.5)
     """W5's rotation centre at W5 zero, world mm (0.5 mm below B's nominal counterbore floor)."""
 
     # W5's joint axes, world directions at W5 zero. theta_x tilts B in the x-z plane (what the front view
     # C2 sees, phi_x) and theta_y in the y-z plane (side view C3, phi_y), signed so that J1 ~ +I as in the
     # paper ("theta_x and theta_y substantially parallel to y_C3 and x_C2").
-    w5_theta_x_axis: tuple[float, float, float] = (0.0, -1.0, 0.0)
-    w5_theta_y_axis: tuple[float, float, float] = (1.0, 0.0, 0.0)
-    w5_theta_z_axis: tuple[float, float, float] = (0.0, 0.0, 1.0)
-    w5_z_axis: tuple[float, float, float] = (0.0, 0.0, 1.0)
+    # Each a direction: components in [-1, 1], length at least 0.1 (normalised where used).
+    w5_theta_x_axis: tuple[Direction, Direction, Direction] = (0.0, -1.0, 0.0)
+    w5_theta_y_axis: tuple[Direction, Direction, Direction] = (1.0, 0.0, 0.0)
+    w5_theta_z_axis: tuple[Direction, Direction, Direction] = (0.0, 0.0, 1.0)
+    w5_z_axis: tuple[Direction, Direction, Direction] = (0.0, 0.0, 1.0)
     # Small rotations (about world x, y, z, deg) of each nominal W5 axis: why J1 is close to, not exactly, I.
     w5_theta_x_axis_error_deg: tuple[SmallAngleDeg, SmallAngleDeg, SmallAngleDeg] = (0.0, 0.0, 0.4)
     w5_theta_y_axis_error_deg: tuple[SmallAngleDeg, SmallAngleDeg, SmallAngleDeg] = (0.0, 0.3, -0.3)
@@ -211,8 +243,9 @@ class MachineConfig(BaseModel):
     @model_validator(mode="after")
     def _check_axes(self) -> MachineConfig:
         for name in ("w5_theta_x_axis", "w5_theta_y_axis", "w5_theta_z_axis", "w5_z_axis"):
-            if sum(c * c for c in getattr(self, name)) < 1e-12:
-                raise ValueError(f"Expected a non-zero direction for {name}")
+            if sum(c * c for c in getattr(self, name)) < 0.01:
+                raise ValueError(f"Expected a direction of length at least 0.1 for {name}, got "
+                                 f"{getattr(self, name)!r}")
         return self
 
 
@@ -223,11 +256,15 @@ class TopCameraConfig(BaseModel):
 
     shape: tuple[ImagePx, ImagePx] = (1024, 1280)
     """(rows, cols), each 16..8192 px."""
-    um_per_px: float = Field(default=3.5, gt=0.0, le=100.0)
-    frame_time_s: float = Field(default=0.05, gt=0.0, le=10.0)
+    um_per_px: float = Field(
+        default=3.5, ge=0.05, le=100.0, description="0.05 um/px is beyond any optical microscope's resolution"
+    )
+    frame_time_s: float = Field(default=0.05, ge=1e-4, le=10.0, description="10 kHz to 0.1 Hz")
     noise_sigma_levels: float = Field(default=5.0, ge=0.0, le=50.0)
-    depth_of_field_um: float = Field(default=20.0, gt=0.0, le=1000.0)
-    sigma_in_focus_px: float = Field(default=0.5, gt=0.0, le=10.0)
+    depth_of_field_um: float = Field(
+        default=20.0, ge=0.5, le=1000.0, description="the defocus blur grows with (dz / DOF)^2 inside it"
+    )
+    sigma_in_focus_px: float = Field(default=0.5, ge=0.05, le=10.0)
     sigma_at_dof_px: float = Field(default=1.5, gt=0.0, le=20.0, description="blur at the edge of the DOF")
     blur_px_per_um: float = Field(default=0.08, ge=0.0, le=10.0, description="blur growth beyond the DOF")
     sigma_max_px: float = Field(default=25.0, gt=0.0, le=100.0)
@@ -252,10 +289,12 @@ class SideCameraConfig(BaseModel):
 
     shape: tuple[ImagePx, ImagePx] = (1024, 1280)
     """(rows, cols), each 16..8192 px."""
-    um_per_px: float = Field(default=2.5, gt=0.0, le=100.0)
-    frame_time_s: float = Field(default=0.05, gt=0.0, le=10.0)
+    um_per_px: float = Field(
+        default=2.5, ge=0.05, le=100.0, description="0.05 um/px is beyond any optical microscope's resolution"
+    )
+    frame_time_s: float = Field(default=0.05, ge=1e-4, le=10.0, description="10 kHz to 0.1 Hz")
     noise_sigma_levels: float = Field(default=5.0, ge=0.0, le=50.0)
-    blur_sigma_px: float = Field(default=1.0, gt=0.0, le=20.0)
+    blur_sigma_px: float = Field(default=1.0, ge=0.05, le=20.0)
     illumination_gradient: float = Field(default=0.03, ge=0.0, le=0.5)
     beta_deg: tuple[SmallAngleDeg, SmallAngleDeg, SmallAngleDeg] = (0.92, 0.048, -1.13)
     """(beta_x, beta_y, beta_z): true rotation against W1, R = Rz(bz) Ry(by) Rx(bx)."""
@@ -272,8 +311,11 @@ class DisturbanceConfig(BaseModel):
     light_jitter: float = Field(default=0.02, ge=0.0, le=0.5, description="per frame, uniform +- share")
     vibration_sigma_px: float = Field(default=0.05, ge=0.0, le=10.0, description="per frame offset sigma")
     light_change_step: float = Field(default=-0.15, ge=-0.9, le=1.0, description="light-change fault")
-    vibration_fault_px: tuple[float, float] = (1.0, 2.0)
-    vibration_fault_duration_s: float = Field(default=20.0, gt=0.0, le=1e6)
+    vibration_fault_px: tuple[ShakePx, ShakePx] = (1.0, 2.0)
+    """(min, max) image offset of a shaken frame, px, each 0..100."""
+    vibration_fault_duration_s: float = Field(
+        default=20.0, gt=0.0, le=7200.0, description="at most a run's longest time limit"
+    )
     vibration_fault_share: float = Field(
         default=0.5, ge=0.0, le=1.0, description="share of frames shaken while the fault lasts"
     )
@@ -289,9 +331,9 @@ class LtmiConfig(BaseModel):
 
     model_config = _STRICT
 
-    offset_mm: tuple[float, float] = (-12.0, 3.0)
-    """True (dx, dy) of the laser spot from C1's optic axis, world mm."""
-    reading_time_s: float = Field(default=0.2, gt=0.0, le=10.0)
+    offset_mm: tuple[OnW1Mm, OnW1Mm] = (-12.0, 3.0)
+    """True (dx, dy) of the laser spot from C1's optic axis, world mm (within +-100: both are on W1)."""
+    reading_time_s: float = Field(default=0.2, ge=1e-4, le=10.0, description="10 kHz to 0.1 Hz")
     noise_sigma_um: float = Field(default=0.3, ge=0.0, le=100.0)
     bias_max_um: float = Field(default=0.5, ge=0.0, le=100.0, description="per trial, uniform +-")
     range_mm: float = Field(default=0.5, gt=0.0, le=10.0, description="|height| beyond: out_of_range")
@@ -302,18 +344,28 @@ class GlueConfig(BaseModel):
 
     model_config = _STRICT
 
-    target_gap_um: float = Field(default=10.0, gt=0.0, le=100.0)
+    target_gap_um: float = Field(
+        default=10.0, gt=0.0, le=100.0, description="the glue's design gap (truth's depth error is against it)"
+    )
     bond_gap_min_um: float = Field(default=2.0, ge=0.0, le=100.0)
     bond_gap_max_um: float = Field(default=25.0, gt=0.0, le=200.0)
-    cure_dose_s: float = Field(default=10.0, gt=0.0, le=600.0, description="exposure at nominal intensity")
-    uv_intensity: float = Field(default=1.0, gt=0.0, le=10.0, description="relative to nominal")
-    release_shift_um: tuple[float, float] = (5.0, 20.0)
-    """How far A moves when the vacuum lets go of uncured glue (uniform, random direction)."""
+    cure_dose_s: float = Field(
+        default=10.0, ge=0.1, le=600.0, description="exposure at nominal intensity, 0.1 s to 10 min"
+    )
+    uv_intensity: float = Field(
+        default=1.0, ge=0.01, le=10.0,
+        description="relative to nominal, 1 % to 10x; the cure takes cure_dose_s / uv_intensity (at most 60,000 s)",
+    )
+    release_shift_um: tuple[ShiftUm, ShiftUm] = (5.0, 20.0)
+    """How far A moves when the vacuum lets go of uncured glue (uniform, random direction), each 0..1000 um."""
 
     @model_validator(mode="after")
     def _check(self) -> GlueConfig:
         _ordered_pair(self.bond_gap_min_um, self.bond_gap_max_um, "bond gap range")
         _ordered_pair(*self.release_shift_um, "release_shift_um")
+        if not self.bond_gap_min_um <= self.target_gap_um <= self.bond_gap_max_um:
+            raise ValueError(f"Expected target_gap_um within the bond gap range [bond_gap_min_um, bond_gap_max_um] = "
+                             f"[{self.bond_gap_min_um}, {self.bond_gap_max_um}], got {self.target_gap_um}")
         return self
 
 
@@ -330,8 +382,8 @@ class BallSceneConfig(BaseModel):
 
     model_config = _STRICT
 
-    radius_mm: float = Field(default=0.15, gt=0.0, le=1.0)
-    mount_offset_mm: tuple[float, float, float] = (-3.0, -2.0, -1.47)
+    radius_mm: float = Field(default=0.15, ge=0.01, le=1.0)
+    mount_offset_mm: tuple[CoordMm, CoordMm, CoordMm] = (-3.0, -2.0, -1.47)
     """Ball centre minus W1's position, world mm."""
     level: Level = 40.0
     """Grey level of the silhouette (before light and illumination), on the side cameras' background."""
