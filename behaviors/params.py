@@ -4,7 +4,12 @@ from __future__ import annotations
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-_STRICT = ConfigDict(extra="forbid", frozen=True)
+_STRICT = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+
+MAX_GAIN = 10.0  # an incremental gain above 10 overshoots by an order of magnitude every period
+MAX_ATTITUDE_STEP_DEG = 10.0  # W5 tilts B by a few degrees; a larger step per period is no servo step
+MAX_ATTITUDE_TOLERANCE_DEG = 1.0  # the attitude servo aims at 0.01 deg; a degree is no alignment
+MAX_FOCUS_SAMPLES = 500  # frames of one coarse focus sweep (2 * half range / step): the default takes 13
 
 
 class ServoParams(BaseModel):
@@ -12,16 +17,21 @@ class ServoParams(BaseModel):
 
     model_config = _STRICT
 
-    kp: float = Field(ge=0.0)
-    ki: float = Field(gt=0.0)
-    kd: float = Field(default=0.0, ge=0.0)
-    period_s: float = Field(gt=0.0, le=60.0)
-    tolerance: float = Field(gt=0.0, description="error bound, in the unit of the servo (deg or um)")
+    kp: float = Field(ge=0.0, le=MAX_GAIN)
+    ki: float = Field(gt=0.0, le=MAX_GAIN)
+    kd: float = Field(default=0.0, ge=0.0, le=MAX_GAIN)
+    period_s: float = Field(ge=0.01, le=60.0, description="10 ms (faster than any camera frame) to 1 min")
+    tolerance: float = Field(
+        ge=1e-4, le=100.0,
+        description="error bound, in the unit of the servo (deg or um): 0.1 nm or 1e-4 deg to 100 um",
+    )
     n_settle: int = Field(default=5, ge=1, le=100, description="n_T: consecutive periods inside tolerance")
     max_periods: int = Field(default=80, ge=1, le=10_000)
-    max_step: float = Field(gt=0.0, description="largest command step per period (deg or um)")
+    max_step: float = Field(
+        ge=1e-4, le=1000.0, description="largest command step per period (deg or um): at most 1 mm"
+    )
     feedforward_above: float | None = Field(
-        default=None, gt=0.0,
+        default=None, gt=0.0, le=1000.0,
         description="error (servo unit) above which a period steps straight toward the target through the "
                     "calibrated Jacobian instead of the PI/PID increment (None: the paper's controller only)",
     )
@@ -48,6 +58,19 @@ class ControlParams(BaseModel):
     attitude: ServoParams = Field(default_factory=_attitude)
     centre: ServoParams = Field(default_factory=_centre)
     depth: ServoParams = Field(default_factory=_depth)
+
+    @model_validator(mode="after")
+    def _check_attitude_degrees(self) -> ControlParams:
+        # The attitude servo's unit is the degree, not the micrometre of the others: tighter bounds.
+        a = self.attitude
+        if a.max_step > MAX_ATTITUDE_STEP_DEG:
+            raise ValueError(f"attitude.max_step: at most {MAX_ATTITUDE_STEP_DEG} deg per period, got {a.max_step}")
+        if a.tolerance > MAX_ATTITUDE_TOLERANCE_DEG:
+            raise ValueError(f"attitude.tolerance: at most {MAX_ATTITUDE_TOLERANCE_DEG} deg, got {a.tolerance}")
+        if a.feedforward_above is not None and a.feedforward_above > MAX_ATTITUDE_STEP_DEG:
+            raise ValueError(f"attitude.feedforward_above: at most {MAX_ATTITUDE_STEP_DEG} deg, "
+                             f"got {a.feedforward_above}")
+        return self
 
 
 class ProcessParams(BaseModel):
