@@ -78,28 +78,38 @@ class ProcessParams(BaseModel):
 
     model_config = _STRICT
 
-    a_inner_radius_mm: float = Field(default=0.5, gt=0.0)
-    a_outer_radius_mm: float = Field(default=1.5, gt=0.0)
-    a_thickness_mm: float = Field(default=0.030, gt=0.0)
-    b_hole_radius_mm: float = Field(default=0.5, gt=0.0)
-    b_counterbore_radius_mm: float = Field(default=1.525, gt=0.0)
-    b_counterbore_depth_mm: float = Field(default=0.060, gt=0.0)
-    glue_gap_um: float = Field(default=10.0, gt=0.0)
-    guide_distance_mm: float = Field(default=1.0, gt=0.0, description="d of eqs (1)-(2)")
+    # Micro-parts (as the simulator's sim.parts): radii 10 um to 10 mm, thickness and depth 5 um to 1 mm.
+    a_inner_radius_mm: float = Field(default=0.5, ge=0.01, le=10.0)
+    a_outer_radius_mm: float = Field(default=1.5, ge=0.01, le=10.0)
+    a_thickness_mm: float = Field(default=0.030, ge=0.005, le=1.0)
+    b_hole_radius_mm: float = Field(default=0.5, ge=0.01, le=10.0)
+    b_counterbore_radius_mm: float = Field(default=1.525, ge=0.01, le=10.0)
+    b_counterbore_depth_mm: float = Field(default=0.060, ge=0.005, le=1.0)
+    glue_gap_um: float = Field(
+        default=10.0, ge=0.1, le=100.0,
+        description="glue film under A: 0.1 to 100 um, above min_gap_um and inside the counterbore",
+    )
+    guide_distance_mm: float = Field(default=1.0, gt=0.0, le=10.0, description="d of eqs (1)-(2)")
     depth_guide_distance_mm: float = Field(
-        default=0.65, gt=0.0,
+        default=0.65, gt=0.0, le=10.0,
         description="distance from the centre of the depth points (P2' on B's floor and on A): the nearer "
                     "the centre, the less a residual tilt between A and B moves the gap there",
     )
     approach_clearance_um: float = Field(
-        default=20.0, gt=0.0, description="A's lower surface above B's top surface after coarse z"
+        default=20.0, ge=1.0, le=2000.0,
+        description="A's lower surface above B's top surface after coarse z: 1 um to 2 mm",
     )
-    min_gap_um: float = Field(default=3.0, gt=0.0, description="depth servo never commands a smaller gap")
+    min_gap_um: float = Field(
+        default=3.0, ge=0.1, le=100.0, description="depth servo never commands a smaller gap"
+    )
     a_focus_half_range_mm: float = Field(
-        default=0.26, gt=0.0, description="A's height is known to +-0.2 mm from the preparation"
+        default=0.26, ge=0.005, le=2.0, description="A's height is known to +-0.2 mm from the preparation"
     )
-    b_focus_half_range_mm: float = Field(default=0.08, gt=0.0)
-    focus_step_mm: float = Field(default=0.04, gt=0.0, description="coarse sweep step; the fine one is 1/4")
+    b_focus_half_range_mm: float = Field(default=0.08, ge=0.005, le=2.0)
+    focus_step_mm: float = Field(
+        default=0.04, ge=0.001, le=0.5,
+        description="coarse sweep step, 1 um to 0.5 mm; the fine one is 1/4 (at most 500 frames a sweep)",
+    )
     ltmi_retries: int = Field(default=3, ge=1, le=20)
     ltmi_samples_attitude: int = Field(default=1, ge=1, le=50, description="readings averaged at P1..P3")
     ltmi_samples_depth: int = Field(
@@ -108,8 +118,27 @@ class ProcessParams(BaseModel):
     servo_retries: int = Field(default=2, ge=1, le=10)
     reacquire_budget: int = Field(default=2, ge=0, le=20, description="re-acquisitions before fallback")
     fallback_min_inlier_share: float = Field(default=0.6, gt=0.0, le=1.0)
-    cure_time_s: float = Field(default=10.5, gt=0.0)
-    lift_clear_mm: float = Field(default=1.0, gt=0.0)
+    cure_time_s: float = Field(
+        default=10.5, ge=0.1, le=600.0, description="UV dose delivered, s at nominal intensity: 0.1 s to 10 min"
+    )
+    lift_clear_mm: float = Field(
+        default=1.0, ge=0.1, le=50.0,
+        description="the safe stop's and the release's lift of A: at least 0.1 mm and out of B's counterbore",
+    )
+    safe_stop_timeout_s: float = Field(
+        default=120.0, ge=1.0, le=3600.0,
+        description="run time the safe stop waits for the lift; a stage still moving then is stopped and reported",
+    )
+    # The final inspection (after the release): outside these the part is `rejected`, not `success`.
+    accept_center_um: float = Field(default=3.0, gt=0.0, le=100.0, description="largest measured centre error")
+    accept_depth_um: float = Field(default=2.0, gt=0.0, le=100.0, description="largest measured depth error")
+    accept_attitude_deg: float = Field(default=0.3, gt=0.0, le=10.0, description="largest measured attitude error")
+    glue_bond_gap_min_um: float = Field(
+        default=2.0, ge=0.0, le=100.0, description="the glue's datasheet: the smallest gap it bonds"
+    )
+    glue_bond_gap_max_um: float = Field(
+        default=25.0, gt=0.0, le=200.0, description="the glue's datasheet: the largest gap it bonds"
+    )
 
     @model_validator(mode="after")
     def _check_geometry(self) -> ProcessParams:
@@ -120,4 +149,25 @@ class ProcessParams(BaseModel):
                                  f"({self.a_inner_radius_mm}, {self.a_outer_radius_mm}), got {d_mm}")
         if self.a_outer_radius_mm >= self.b_counterbore_radius_mm:
             raise ValueError("A's outer radius must be smaller than B's counterbore radius")
+        if self.b_hole_radius_mm >= self.b_counterbore_radius_mm:
+            raise ValueError(f"b_hole_radius_mm ({self.b_hole_radius_mm}) must be smaller than "
+                             f"b_counterbore_radius_mm ({self.b_counterbore_radius_mm})")
+        self._check_process()
         return self
+
+    def _check_process(self) -> None:
+        if not self.min_gap_um < self.glue_gap_um:
+            raise ValueError(f"glue_gap_um ({self.glue_gap_um}) must be larger than min_gap_um ({self.min_gap_um})")
+        if not self.glue_gap_um / 1000.0 < self.b_counterbore_depth_mm:
+            raise ValueError(f"glue_gap_um ({self.glue_gap_um}) must put A's lower surface inside B's counterbore "
+                             f"(b_counterbore_depth_mm = {self.b_counterbore_depth_mm})")
+        if not self.lift_clear_mm > self.b_counterbore_depth_mm:
+            raise ValueError(f"lift_clear_mm ({self.lift_clear_mm}) must lift A out of B's counterbore "
+                             f"(b_counterbore_depth_mm = {self.b_counterbore_depth_mm})")
+        for name, half_range_mm, step_mm in (
+            ("a_focus_half_range_mm", self.a_focus_half_range_mm, self.focus_step_mm),
+            ("b_focus_half_range_mm", self.b_focus_half_range_mm, self.focus_step_mm / 2),
+        ):
+            if 2.0 * half_range_mm / step_mm > MAX_FOCUS_SAMPLES:
+                raise ValueError(f"{name} / focus_step_mm: a focus sweep of {2.0 * half_range_mm / step_mm:.0f} "
+                                 f"frames (at most {MAX_FOCUS_SAMPLES}); take a larger focus_step_mm")
