@@ -158,6 +158,10 @@ class ProcessParams(BaseModel):
     def _check_process(self) -> None:
         if not self.min_gap_um < self.glue_gap_um:
             raise ValueError(f"glue_gap_um ({self.glue_gap_um}) must be larger than min_gap_um ({self.min_gap_um})")
+        if not self.glue_bond_gap_min_um <= self.glue_gap_um <= self.glue_bond_gap_max_um:
+            raise ValueError(f"glue_gap_um ({self.glue_gap_um}) must lie inside the glue's bonding range "
+                             f"[glue_bond_gap_min_um, glue_bond_gap_max_um] = "
+                             f"[{self.glue_bond_gap_min_um}, {self.glue_bond_gap_max_um}]")
         if not self.glue_gap_um / 1000.0 < self.b_counterbore_depth_mm:
             raise ValueError(f"glue_gap_um ({self.glue_gap_um}) must put A's lower surface inside B's counterbore "
                              f"(b_counterbore_depth_mm = {self.b_counterbore_depth_mm})")
