@@ -41,6 +41,9 @@ KNOWN_FAULTS: dict[str, FaultKind] = {
     "estop": FaultKind("the emergency stop is pressed (SimCell.estop_requested turns True)"),
 }
 
+MAX_FAULT_TIME_S = 7200.0
+"""The latest fault time, s of run time: a run's longest time limit (an assembly takes about 300 s)."""
+
 _SPEC = re.compile(r"^(?P<name>[a-z][a-z-]*)(?:@(?P<time>[^:@]+))?(?::(?P<device>[a-z0-9]+))?$")
 
 
@@ -58,6 +61,10 @@ class FaultSpec:
         if self.name not in KNOWN_FAULTS:
             known = ", ".join(known_fault_names())
             raise ValueError(f"Unknown fault name {self.name!r}; known names: {known}")
+        if not (isinstance(self.at_s, (int, float)) and math.isfinite(self.at_s)
+                and 0.0 <= self.at_s <= MAX_FAULT_TIME_S):
+            raise ValueError(f"Expected a fault time in [0, {MAX_FAULT_TIME_S:g}] s for {self.name!r}, "
+                             f"got {self.at_s!r}")
 
     @property
     def at_ns(self) -> int:
@@ -101,8 +108,9 @@ def parse_fault(spec: str) -> FaultSpec:
             raise ValueError(
                 f"Bad fault spec {spec!r}: expected a time in seconds after '@', got {time_text!r}"
             ) from None
-        if not (math.isfinite(at_s) and at_s >= 0.0):
-            raise ValueError(f"Bad fault spec {spec!r}: expected a non-negative time in s, got {at_s!r}")
+        if not (math.isfinite(at_s) and 0.0 <= at_s <= MAX_FAULT_TIME_S):
+            raise ValueError(f"Bad fault spec {spec!r}: expected a non-negative time in s of at most "
+                             f"{MAX_FAULT_TIME_S:g} (a run's longest), got {at_s!r}")
     if device is not None and device not in kind.devices:
         allowed = ", ".join(kind.devices) if kind.devices else "none (it takes no device)"
         raise ValueError(
