@@ -54,15 +54,68 @@ def _finite(obj: Any) -> Any:
     return obj
 
 
+MAX_SEED = 2**32 - 1  # numpy's SeedSequence of one 32-bit word; a negative seed is refused by numpy
+MAX_RUN_TIME_S = 7200.0  # as cell.config's: the longest run time limit (an assembly takes about 300 s)
+MAX_TRIALS, MAX_WORKERS = 100_000, 256
+MAX_TICK = 10**9  # far beyond any log's ticks (7200 s at 1 ms a tick is 7.2 million)
+
+
+def _shown_arg(text: str) -> str:
+    """An argument for a one-line message: repr (control characters escaped), cut to 40 characters."""
+    return repr(text if len(text) <= 40 else text[:40] + "...")
+
+
+def _bounded_int(text: str, lo: int, hi: int) -> int:
+    try:
+        value = int(text) if len(text) <= 40 else None  # int() of a 5000-digit string is a ValueError anyway
+    except ValueError:
+        value = None
+    if value is None or not lo <= value <= hi:
+        raise argparse.ArgumentTypeError(f"expected an integer in [{lo}, {hi}], got {_shown_arg(text)}")
+    return value
+
+
+def _seed(text: str) -> int:
+    """A trial, campaign or calibration seed: an integer in [0, 2**32 - 1] (numpy seeds)."""
+    return _bounded_int(text, 0, MAX_SEED)
+
+
+def _trials(text: str) -> int:
+    """`--trials`: 1 to 100,000 trials per sweep point."""
+    return _bounded_int(text, 1, MAX_TRIALS)
+
+
+def _workers(text: str) -> int:
+    """`--workers`: 1 to 256 worker processes."""
+    return _bounded_int(text, 1, MAX_WORKERS)
+
+
+def _tick(text: str) -> int:
+    """`--at-tick`: a tick number, >= 0."""
+    return _bounded_int(text, 0, MAX_TICK)
+
+
+def _time_s(text: str) -> float:
+    """`--at-time`: a finite sim time in s, >= 0."""
+    try:
+        value = float(text) if len(text) <= 40 else math.nan
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value >= 0.0):
+        raise argparse.ArgumentTypeError(f"expected a finite time in s, >= 0, got {_shown_arg(text)}")
+    return value
+
+
 def _pause_spec(text: str) -> tuple[float, float]:
-    """`T:D`: pause at the first safe point after sim time T s, for D s."""
+    """`T:D`: pause at the first safe point after sim time T s, for D s; both finite, in [0, 7200] s."""
     at, sep, hold = text.partition(":")
     try:
-        value = (float(at), float(hold))
+        value = (float(at), float(hold)) if len(text) <= 80 else (math.nan, math.nan)
     except ValueError:
-        value = (-1.0, -1.0)
-    if not sep or not (value[0] >= 0.0 and value[1] >= 0.0):
-        raise argparse.ArgumentTypeError(f"expected T:D (seconds, both >= 0), got {text!r}")
+        value = (math.nan, math.nan)
+    if not sep or not all(math.isfinite(v) and 0.0 <= v <= MAX_RUN_TIME_S for v in value):
+        raise argparse.ArgumentTypeError(
+            f"expected T:D (seconds, both finite, in [0, {MAX_RUN_TIME_S:g}]), got {_shown_arg(text)}")
     return value
 
 
@@ -347,7 +400,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     run = sub.add_parser("run", help="run one assembly (simulated cell by default)")
     run.add_argument("--config", help="TOML config file")
-    run.add_argument("--seed", type=int, default=1, help="trial seed (initial poses, stains, noise)")
+    run.add_argument("--seed", type=_seed, default=1,
+                     help="trial seed (initial poses, stains, noise), 0 to 2**32-1")
     run.add_argument("--out", help="MCAP log to write (default runs/run-seed<N>.mcap)")
     run.add_argument("--profile", choices=("optimised", "paper"),
                      help="the assembly sequence, instead of the config's [run] profile")
@@ -355,15 +409,15 @@ def build_parser() -> argparse.ArgumentParser:
                      help="inject a fault: name[@time_s][:device], e.g. stain, ltmi-dropout@40")
     run.add_argument("--realtime", action="store_true", help="pace the run at wall-clock speed")
     run.add_argument("--pause-at", action="append", default=[], type=_pause_spec, metavar="T:D",
-                     help="pause at the first safe point after sim time T s, for D s (repeatable)")
+                     help="pause at the first safe point after sim time T s, for D s (each <= 7200; repeatable)")
     run.add_argument("--json", action="store_true", help="print one JSON object")
     run.set_defaults(func=_cmd_run)
 
     replay = sub.add_parser("replay", help="failure analysis of a log")
     replay.add_argument("file")
     replay.add_argument("--json", action="store_true")
-    replay.add_argument("--at-tick", type=int, help="the tree and blackboard at this tick")
-    replay.add_argument("--at-time", type=float, metavar="T", help="the same at sim time T (s)")
+    replay.add_argument("--at-tick", type=_tick, help="the tree and blackboard at this tick")
+    replay.add_argument("--at-time", type=_time_s, metavar="T", help="the same at sim time T (s)")
     replay.add_argument("--plots", help="write PNG plots into this folder")
     replay.add_argument("--report", help="write a self-contained HTML report")
     replay.set_defaults(func=_cmd_replay)
@@ -382,9 +436,11 @@ def build_parser() -> argparse.ArgumentParser:
     rerun.set_defaults(func=_cmd_rerun)
 
     campaign = sub.add_parser("campaign", help="many trials: success rate, accuracy and cycle time")
-    campaign.add_argument("--trials", type=int, default=60, help="trials per sweep point (default 60, as the paper)")
-    campaign.add_argument("--seed", type=int, default=1, help="campaign seed; the trial seeds derive from it")
-    campaign.add_argument("--workers", type=int, help="worker processes (default: min(cores, trials))")
+    campaign.add_argument("--trials", type=_trials, default=60,
+                          help="trials per sweep point, 1 to 100000 (default 60, as the paper)")
+    campaign.add_argument("--seed", type=_seed, default=1,
+                          help="campaign seed, 0 to 2**32-1; the trial seeds derive from it")
+    campaign.add_argument("--workers", type=_workers, help="worker processes, 1 to 256 (default: min(cores, trials))")
     campaign.add_argument("--profile", help="run.profile of every trial (paper | optimised)")
     campaign.add_argument("--config", help="TOML config file")
     campaign.add_argument("--out", help="folder for the logs and the summary (default runs/campaign-<S>/)")
@@ -406,7 +462,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     calibrate = sub.add_parser("calibrate", help="calibrate the cell and write the calibration file")
     calibrate.add_argument("--config")
-    calibrate.add_argument("--seed", type=int, default=0, help="seed of the calibration session")
+    calibrate.add_argument("--seed", type=_seed, default=0, help="seed of the calibration session, 0 to 2**32-1")
     calibrate.add_argument("--out", default="calibration.json")
     calibrate.add_argument("--json", action="store_true")
     calibrate.set_defaults(func=_cmd_calibrate)
