@@ -10,6 +10,7 @@ import contextlib
 import json
 import logging
 import math
+import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -120,8 +121,6 @@ def _pause_spec(text: str) -> tuple[float, float]:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    import signal
-
     from cell.config import with_overrides
     from cell.runner import Run
     from devices.sim.faults import parse_fault
@@ -142,12 +141,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     except CalibrationError as error:
         raise UsageError(str(error)) from None
     _check_writable(out, "--out" if args.out else "the log")
-    # Ctrl-C is an operator abort: the run stops safely at the end of the tick and closes its log.
-    previous = signal.signal(signal.SIGINT, lambda signum, frame: run.request_abort("operator_abort"))
-    try:
-        result = run.execute()
-    finally:
-        signal.signal(signal.SIGINT, previous)
+    # Ctrl-C, SIGTERM and SIGHUP are an operator abort: Run.execute() answers them with the safe stop.
+    result = run.execute()
     if args.json:
         _print_json(result.to_json())
     else:
@@ -164,6 +159,8 @@ def _check_writable(out: Path, what: str) -> None:
     try:
         if out.is_dir():
             raise UsageError(f"{what} {shown}: is a directory; expected the path of the .mcap file to write")
+        if out.exists() and not out.is_file():  # a FIFO or a device: opening it could block forever
+            raise UsageError(f"{what} {shown}: is not a regular file; expected the path of the .mcap file to write")
         existing = out.parent
         while not existing.exists() and existing != existing.parent:
             existing = existing.parent
@@ -174,8 +171,8 @@ def _check_writable(out: Path, what: str) -> None:
                 folder.mkdir()
                 created.append(folder)
         if out.exists():
-            with open(out, "ab"):  # writable, and left as it is until the run replaces it
-                pass
+            if not os.access(out, os.W_OK) or not os.access(out.parent, os.W_OK):
+                raise PermissionError(13, "Permission denied")  # replaced by a rename when the run ends
         else:
             with open(out, "xb"):
                 pass
@@ -197,6 +194,9 @@ def _cmd_replay(args: argparse.Namespace) -> int:
     from logs.replay import analyse, format_summary, state_at_tick
 
     contents = _read(args.file)
+    # the outputs are checked before the analysis, which can take a while on a long log
+    plots = _check_output(args.plots, "--plots", folder=True, inputs=[args.file]) if args.plots is not None else None
+    report = _check_output(args.report, "--report", inputs=[args.file]) if args.report is not None else None
     analysis = analyse(contents)
     at_tick = args.at_tick
     if args.at_time is not None:
@@ -208,14 +208,14 @@ def _cmd_replay(args: argparse.Namespace) -> int:
             at_tick = int(payload["tick"])
     if at_tick is not None:
         analysis["at_tick"] = state_at_tick(contents, at_tick)
-    if args.plots:
+    if plots is not None:
         from logs.plots import write_plots
 
-        analysis["plots"] = [str(p) for p in write_plots(contents, Path(args.plots))]
-    if args.report:
+        analysis["plots"] = [str(p) for p in write_plots(contents, plots)]
+    if report is not None:
         from logs.report import write_report
 
-        analysis["report"] = str(write_report(contents, Path(args.report)))
+        analysis["report"] = str(write_report(contents, report))
     if args.json:
         _print_json(analysis)
     else:
@@ -244,24 +244,87 @@ def _read(path: str) -> LogContents:
         raise UsageError(str(error)) from None
 
 
+def _check_output(path: str, what: str, *, folder: bool = False, inputs: Sequence[str | None] = ()) -> Path:
+    """`path`, the output of option `what`, checked before any work (UsageError naming it otherwise): not
+    empty, none of `inputs` (by any path, a symlink or a hard link too), and a file (with `folder`, a
+    folder) that can be written there. Nothing is left behind: the folders made to try are removed."""
+    import errno
+    import os
+    import tempfile
+
+    from logs.recover import same_file
+
+    kind = "folder" if folder else "file"
+    if not path:
+        raise UsageError(f"{what}: the path is empty; expected the {kind} to write")
+    out = Path(path)
+    shown = _shown_path(out)
+    for source in inputs:
+        if source and same_file(source, out):
+            raise UsageError(f"{what} {shown}: is the input file {_shown_path(Path(source))}; writing there "
+                             f"would destroy it (choose another path)")
+    created: list[Path] = []
+    try:
+        if folder and out.exists() and not out.is_dir():
+            raise UsageError(f"{what} {shown}: is a file, not a directory; expected a folder to write into")
+        if not folder and out.is_dir():
+            raise UsageError(f"{what} {shown}: is a directory; expected the path of the file to write")
+        existing = out.parent
+        while not existing.exists() and existing != existing.parent:
+            existing = existing.parent
+        if existing.exists() and not existing.is_dir():
+            raise UsageError(f"{what} {shown}: {_shown_path(existing)} is not a directory")
+        for item in reversed([*([out] if folder else []), out.parent, *out.parent.parents]):
+            if not item.exists():
+                item.mkdir()
+                created.append(item)
+        if folder:
+            with tempfile.TemporaryFile(dir=out):
+                pass
+        elif out.exists():  # writable (not a FIFO nobody reads), and left as it is
+            os.close(os.open(out, os.O_WRONLY | os.O_APPEND | os.O_NONBLOCK))
+        else:
+            with open(out, "xb"):
+                pass
+            out.unlink()
+    except (OSError, ValueError) as error:  # ValueError: a NUL in the path
+        why = error.strerror if isinstance(error, OSError) and error.strerror else str(error)
+        if isinstance(error, OSError) and error.errno == errno.ENXIO:
+            why = "a FIFO that nobody reads"
+        raise UsageError(f"{what} {shown}: cannot write the {kind} there: {why}") from None
+    finally:
+        for item in reversed(created):
+            with contextlib.suppress(OSError):
+                item.rmdir()
+    return out
+
+
 def _cmd_reperceive(args: argparse.Namespace) -> int:
-    from cell.reperceive import reperceive, summarise
+    from cell.reperceive import LogMetadataError, reperceive, summarise
 
     contents = _read(args.file)
     config = load_config(args.config) if args.config else None
-    decisions = reperceive(contents, config)
+    try:
+        decisions = reperceive(contents, config)
+    except LogMetadataError as error:  # raised before any frame is judged
+        raise UsageError(str(error)) from None
     summary = summarise(decisions)
     if args.json:
         _print_json(summary)
         return EXIT_OK
     from rich.console import Console
     from rich.table import Table
+    from rich.text import Text
 
-    table = Table("tick", "leaf", "camera", "logged", "now", "shift px", title=f"Re-perceived {args.file}")
+    def cell(value: str) -> Text:  # Text, not markup: a "[" in a path or a log's string is shown as it is
+        return Text(_terminal_safe(value))
+
+    table = Table("tick", "leaf", "camera", "logged", "now", "shift px",
+                  title=cell(f"Re-perceived {_shown_path(Path(args.file))}"))
     for d in decisions:
         style = "bold red" if d.differs else ""
-        table.add_row(str(d.tick), d.leaf, d.camera, d.was_reason or ("ok" if d.was_ok else "-"),
-                      d.now_reason or "ok", f"{d.shift_px:.3f}" if d.shift_px is not None else "", style=style)
+        table.add_row(str(d.tick), cell(d.leaf), cell(d.camera), cell(d.was_reason or ("ok" if d.was_ok else "-")),
+                      cell(d.now_reason or "ok"), f"{d.shift_px:.3f}" if d.shift_px is not None else "", style=style)
     console = Console()
     console.print(table)
     console.print(f"{summary['frames']} decision frames, {summary['differing']} decisions would now differ")
@@ -271,24 +334,31 @@ def _cmd_reperceive(args: argparse.Namespace) -> int:
 def _cmd_rerun(args: argparse.Namespace) -> int:
     import tempfile
 
+    from cell.reperceive import LogMetadataError
     from cell.rerun import rerun
 
     contents = _read(args.file)
+    # --out must not be the log read (nor the config): the re-simulation would overwrite it
+    kept = _check_output(args.out, "--out", inputs=[args.file, args.config]) if args.out is not None else None
     config = load_config(args.config) if args.config else None
     with tempfile.TemporaryDirectory() as folder:
-        out = Path(args.out) if args.out else Path(folder) / "rerun.mcap"
-        report = rerun(contents, out, config)
+        out = kept or Path(folder) / "rerun.mcap"
+        try:
+            report = rerun(contents, out, config)
+        except LogMetadataError as error:  # raised before anything runs
+            raise UsageError(str(error)) from None
     if args.json:
         _print_json(report.to_json())
     elif report.identical:
         sys.stdout.write(f"identical: {report.logged_ticks} ticks re-simulated, outcome {report.result.outcome}\n")
     else:
-        sys.stdout.write(f"diverges at tick {report.first_difference_tick} "
-                         f"(logged {report.logged_ticks} ticks, rerun {report.rerun_ticks});\n"
-                         f"  logged: {report.to_json()['logged_at_difference']}\n"
-                         f"  rerun:  {report.to_json()['rerun_at_difference']}\n"
-                         f"new outcome: {report.result.outcome} {report.result.failed_leaf or ''} "
-                         f"{report.result.reason}\n")
+        sys.stdout.write(_terminal_safe(
+            f"diverges at tick {report.first_difference_tick} "
+            f"(logged {report.logged_ticks} ticks, rerun {report.rerun_ticks});\n"
+            f"  logged: {report.to_json()['logged_at_difference']}\n"
+            f"  rerun:  {report.to_json()['rerun_at_difference']}\n"
+            f"new outcome: {report.result.outcome} {report.result.failed_leaf or ''} "
+            f"{report.result.reason}") + "\n")
     return EXIT_OK if report.identical else EXIT_FAILED
 
 
@@ -308,11 +378,15 @@ def _cmd_logs_recover(args: argparse.Namespace) -> int:
     from logs.reader import LogError
     from logs.recover import recover
 
+    out = _check_output(args.output, "-o", inputs=[args.input])  # never over the log it salvages
     try:
-        report = recover(args.input, args.output)
+        report = recover(args.input, out)
     except LogError as error:
         raise UsageError(str(error)) from None
-    sys.stdout.write(f"recovered {report.messages} messages into {args.output}\n")
+    except OSError as error:  # e.g. a full disk; what was at -o is left as it was
+        why = error.strerror or str(error)
+        raise UsageError(f"-o {_shown_path(out)}: cannot write the recovered log there: {why}") from None
+    sys.stdout.write(f"recovered {report.messages} messages into {_shown_path(out)}\n")
     return EXIT_OK
 
 
@@ -320,8 +394,8 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
     from cell.calibrate_sim import calibrate_simulated_cell
 
     config = load_config(args.config)
+    out = _check_output(args.out, "--out", inputs=[args.config])  # before the calibration's seconds of work
     calibration = calibrate_simulated_cell(config, args.seed, progress=None if args.json else sys.stderr.write)
-    out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     calibration.save(out)
     if args.json:
@@ -334,13 +408,15 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
 def _cmd_campaign(args: argparse.Namespace) -> int:
     from cell.campaign import (
         CampaignError,
+        CampaignRun,
+        StopRequest,
         campaign_summary,
         import_distributed,
         parse_sweep,
         plan_campaign,
         run_campaign,
     )
-    from cell.campaign_report import TrialLog, print_summary, progress_bar, write_outputs
+    from cell.campaign_report import TrialLog, open_folder, plan_record, print_summary, progress_bar, write_outputs
     from cell.config import with_overrides
     from devices.sim.faults import parse_fault
 
@@ -358,27 +434,42 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
         specs = plan_campaign(config, args.seed, args.trials, out, sweeps=sweeps, faults=faults)
         if args.engine == "dask":
             import_distributed()
+        record = plan_record(seed=args.seed, trials=args.trials, sweeps=sweeps, faults=faults,
+                             profile=config.run.profile, config=config.model_dump(mode="json"))
+        folder = open_folder(out, record, specs, resume=args.resume, force=args.force)
     except ConfigError:
         raise
     except (CampaignError, ValueError) as error:  # a bad fault spec is a ValueError
         raise UsageError(str(error)) from None
-    trial_log = TrialLog(out / "trials.jsonl")
+    stop = StopRequest()  # SIGINT, SIGTERM, SIGHUP: the trials in flight end in their safe stop, then the summary
     try:
-        if args.json:
-            run = run_campaign(specs, engine=args.engine, workers=args.workers, on_result=trial_log,
-                               scheduler=args.scheduler)
-        else:
-            with progress_bar(len(specs)) as advance:
-                def on_result(result: dict[str, Any]) -> None:
-                    trial_log(result)
-                    advance(result)
+        with stop.installed():
+            done = {(r["point"], r["trial"]) for r in folder.done}
+            todo = [spec for spec in specs if (spec.point, spec.trial) not in done]
+            trial_log = TrialLog(out / "trials.jsonl")
+            try:
+                if not todo:
+                    run = CampaignRun([], [], args.engine, args.workers or 1, 0.0)
+                elif args.json:
+                    run = run_campaign(todo, engine=args.engine, workers=args.workers, on_result=trial_log,
+                                       scheduler=args.scheduler, stop=stop)
+                else:
+                    with progress_bar(len(specs), completed=len(done)) as advance:
+                        def on_result(result: dict[str, Any]) -> None:
+                            trial_log(result)
+                            advance(result)
 
-                run = run_campaign(specs, engine=args.engine, workers=args.workers, on_result=on_result,
-                                   scheduler=args.scheduler)
+                        run = run_campaign(todo, engine=args.engine, workers=args.workers, on_result=on_result,
+                                           scheduler=args.scheduler, stop=stop)
+            finally:
+                trial_log.close()
+            run.results = sorted([*folder.done, *run.results], key=lambda r: (r["point"], r["trial"]))
+            run.specs, run.resumed = list(specs), len(folder.done)
+            run.interrupted, run.stop_reason = stop.requested, stop.reason
+            summary = campaign_summary(run, seed=args.seed, out=out, sweeps=sweeps, profile=config.run.profile)
+            summary = write_outputs(summary, run.results, out)
     finally:
-        trial_log.close()
-    summary = campaign_summary(run, seed=args.seed, out=out, sweeps=sweeps, profile=config.run.profile)
-    summary = write_outputs(summary, run.results, out)
+        folder.close()
     if args.json:
         _print_json(summary)
     else:
@@ -388,7 +479,8 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
         print_summary(summary, console)
         console.print(f"written to {out}/summary.json, summary.md, trials.jsonl and plots/")
     if run.interrupted:
-        sys.stderr.write("cell: campaign interrupted; the summary covers the trials that finished\n")
+        sys.stderr.write(f"cell: campaign interrupted ({stop.reason}); the summary covers the trials that finished"
+                         f" ({len(run.results)} of {len(specs)}); --resume runs the others\n")
         return EXIT_FAILED
     return EXIT_OK
 
@@ -453,6 +545,10 @@ def build_parser() -> argparse.ArgumentParser:
     campaign.add_argument("--scheduler", metavar="ADDRESS",
                           help="with --engine dask: an existing scheduler (default: a local cluster)")
     campaign.add_argument("--json", action="store_true", help="print the summary as one JSON object, no progress")
+    campaign.add_argument("--resume", action="store_true",
+                          help="continue the campaign in --out (same plan): run the trials not complete there")
+    campaign.add_argument("--force", action="store_true",
+                          help="delete the campaign outputs in --out first (refused if it holds other files)")
     campaign.set_defaults(func=_cmd_campaign)
 
     tree = sub.add_parser("tree", help="print the assembly tree")
@@ -477,6 +573,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    for stream in (sys.stdout, sys.stderr):
+        # A path or a log's string the terminal's encoding cannot show (PYTHONIOENCODING=ascii, a C locale)
+        # is printed escaped (\xe9) instead of raising UnicodeEncodeError half-way through the output.
+        reconfigure = getattr(stream, "reconfigure", None)
+        if reconfigure is not None and getattr(stream, "errors", None) == "strict":
+            with contextlib.suppress(Exception):
+                reconfigure(errors="backslashreplace")
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
@@ -488,11 +591,38 @@ def main(argv: Sequence[str] | None = None) -> int:
         code: int = args.func(args)
         return code
     except (ConfigError, UsageError) as error:
-        sys.stderr.write(f"cell: error: {error}\n")
+        sys.stderr.write(f"cell: error: {_one_line(str(error))}\n")
         return EXIT_USAGE
     except KeyboardInterrupt:
         sys.stderr.write("cell: interrupted\n")
         return EXIT_FAILED
+    except BrokenPipeError:  # stdout's reader went away (`cell replay x | head`): nobody is left to tell
+        with contextlib.suppress(OSError, ValueError):
+            import os
+
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # no second error at exit
+        return EXIT_FAILED
+    except OSError as error:  # the machine's, not the input's: a full disk, a file removed meanwhile
+        if args.verbose:
+            import traceback
+
+            traceback.print_exc()
+        where = f"{_shown_path(Path(error.filename))}: " if isinstance(error.filename, str) else ""
+        sys.stderr.write(f"cell: error: {where}{_one_line(error.strerror or str(error))}\n")
+        return EXIT_FAILED
+    except Exception as error:  # the last line of defence: a bug, told in one line (the traceback with -v)
+        if args.verbose:
+            import traceback
+
+            traceback.print_exc()
+        sys.stderr.write(f"cell: error: internal error: {type(error).__name__}: {_one_line(str(error))} "
+                         f"(please report; details with -v)\n")
+        return EXIT_FAILED
+
+
+def _one_line(text: str) -> str:
+    """`text` for a one-line message: newlines and control characters shown escaped."""
+    return _terminal_safe(text.replace("\r", "\\r").replace("\n", "\\n").replace("\t", " "))
 
 
 if __name__ == "__main__":

@@ -18,7 +18,7 @@ from behaviors.measure import JudgingLeaf
 from cell.config import CellConfig, config_from_dict
 from cell.tree import assembly_tree
 from logs.images import decode_image, frame_camera_and_reason
-from logs.reader import LogContents
+from logs.reader import LogContents, LogError
 from perception.calibration import CellCalibration
 
 _NOMINAL = Preparation((0.0, 0.0), 0.0, (0.0, 0.0), 0.0)  # the judges do not use it
@@ -42,13 +42,47 @@ class Redecision:
         return self.was_ok is not None and self.was_ok != self.now_ok
 
 
+class LogMetadataError(LogError):
+    """The log lacks metadata that `cell rerun` / `cell reperceive` need, or has it unreadable."""
+
+
+def logged_field(contents: LogContents, name: str, key: str) -> str:
+    """Field `key` of the log's metadata record `name` ("microcell", "config", "calibration").
+
+    LogMetadataError, naming the log, if it is missing: a run cut off before its metadata was written
+    (`cell run` writes it first) or a log not written by `cell run`.
+    """
+    record = contents.metadata.get(name)
+    if record is None:
+        why = ("the run was cut off before its metadata was written" if contents.truncated
+               else "not a log written by `cell run`?")
+        raise LogMetadataError(f"{contents.source}: the log has no {name} metadata ({why})")
+    value = record.get(key)
+    if not isinstance(value, str):
+        raise LogMetadataError(f"{contents.source}: the log's {name} metadata has no {key!r} field "
+                               f"(not a log written by `cell run`?)")
+    return value
+
+
 def logged_config(contents: LogContents) -> CellConfig:
-    """The config the run used (from the log's metadata)."""
-    return config_from_dict(json.loads(contents.metadata["config"]["json"]), "the log's config")
+    """The config the run used (from the log's metadata); LogMetadataError or ConfigError naming the log."""
+    text = logged_field(contents, "config", "json")
+    try:
+        data = json.loads(text)
+    except (ValueError, RecursionError) as error:
+        raise LogMetadataError(f"{contents.source}: the log's config metadata is not valid JSON: {error}") from None
+    if not isinstance(data, dict):
+        raise LogMetadataError(f"{contents.source}: the log's config metadata is not a JSON object")
+    return config_from_dict(data, f"{contents.source}: the log's config")
 
 
 def logged_calibration(contents: LogContents) -> CellCalibration:
-    return CellCalibration.from_json(contents.metadata["calibration"]["json"])
+    """The calibration the run used (from the log's metadata); LogMetadataError naming the log."""
+    text = logged_field(contents, "calibration", "json")
+    try:
+        return CellCalibration.from_json(text)
+    except (ValueError, TypeError, RecursionError) as error:  # CalibrationError is a ValueError
+        raise LogMetadataError(f"{contents.source}: the log's calibration metadata is unusable: {error}") from None
 
 
 def _judges(config: CellConfig, cal: CellCalibration) -> dict[str, JudgingLeaf]:

@@ -12,8 +12,9 @@ from pathlib import Path
 from typing import Any
 
 from cell.config import CellConfig
-from cell.reperceive import logged_calibration, logged_config
+from cell.reperceive import LogMetadataError, logged_calibration, logged_config, logged_field
 from cell.runner import RunResult, run_assembly
+from devices.sim.faults import parse_fault
 from logs.reader import LogContents, read_log
 
 
@@ -55,12 +56,28 @@ def _describe(entry: tuple[Any, ...] | None) -> dict[str, Any] | None:
             "nodes": [{"name": n, "status": s, "feedback": f, "reason": r} for n, s, f, r in nodes]}
 
 
+def logged_run(contents: LogContents) -> tuple[int, list[str]]:
+    """The seed and fault specs of the logged run (its microcell metadata); LogMetadataError naming the log."""
+    seed_text = logged_field(contents, "microcell", "seed")
+    try:
+        seed = int(seed_text)
+    except ValueError:
+        raise LogMetadataError(f"{contents.source}: the log's seed {seed_text[:40]!r} is not an integer") from None
+    faults = [f for f in contents.metadata["microcell"].get("faults", "").split(",") if f]
+    for spec in faults:
+        try:
+            parse_fault(spec)
+        except ValueError as error:
+            raise LogMetadataError(f"{contents.source}: the log's faults metadata: {error}") from None
+    return seed, faults
+
+
 def rerun(contents: LogContents, out: Path, config: CellConfig | None = None) -> RerunReport:
     """Re-simulate the logged run into `out` and compare the tick traces."""
-    info = contents.metadata["microcell"]
-    faults = [f for f in info.get("faults", "").split(",") if f]
-    result = run_assembly(config or logged_config(contents), int(info["seed"]), out, faults=faults,
-                          calibration=logged_calibration(contents))
+    seed, faults = logged_run(contents)
+    config = config or logged_config(contents)
+    calibration = logged_calibration(contents)  # everything from the log is read before anything runs
+    result = run_assembly(config, seed, out, faults=faults, calibration=calibration)
     before, after = tick_trace(contents), tick_trace(read_log(out))
     first = next((i for i, (a, b) in enumerate(zip(before, after, strict=False)) if a != b), None)
     if first is None and len(before) != len(after):

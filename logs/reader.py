@@ -20,7 +20,7 @@ import json
 import mmap
 import os
 from collections.abc import Iterable, Iterator
-from contextlib import contextmanager
+from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass, field
 from typing import IO, Any
 
@@ -129,17 +129,20 @@ def open_log_bytes(source: LogSource) -> Iterator[bytes]:
     """The bytes of a log (a read-only map for files), checked to start like an MCAP; LogError if not."""
     name = _source_name(source)
     if isinstance(source, (str, os.PathLike)):
-        try:
-            with open(source, "rb") as file:
+        # Only opening and mapping the file are guarded: an OSError of the caller's body (e.g. writing a
+        # recovered copy) is not this file's and must not be reported as "cannot read".
+        with ExitStack() as stack:
+            try:
+                file = stack.enter_context(open(source, "rb"))
                 size = os.fstat(file.fileno()).st_size
                 if size == 0:
                     raise LogError(f"{name}: the file is empty (0 bytes), not an MCAP log")
                 # A map, not a read: a topic-filtered read of an indexed log touches only its chunks.
-                with mmap.mmap(file.fileno(), 0, access=mmap.ACCESS_READ) as mapped:
-                    _check_magic(name, mapped[: len(MAGIC)], size)
-                    yield mapped  # type: ignore[misc]  # an mmap slices to bytes like bytes does
-        except OSError as exc:
-            raise LogError(f"{name}: cannot read the file: {exc.strerror or exc}") from exc
+                mapped = stack.enter_context(mmap.mmap(file.fileno(), 0, access=mmap.ACCESS_READ))
+                _check_magic(name, mapped[: len(MAGIC)], size)
+            except OSError as exc:
+                raise LogError(f"{name}: cannot read the file: {exc.strerror or exc}") from exc
+            yield mapped  # type: ignore[misc]  # an mmap slices to bytes like bytes does
         return
     if isinstance(source, (bytes, bytearray)):
         data = bytes(source)

@@ -8,11 +8,15 @@ The original message bytes, log/publish times and sequence numbers are kept as t
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import logging
 import os
-from collections.abc import Iterable
+import secrets
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO
 
 from mcap.records import Attachment, Channel, McapRecord, Message, Metadata, Schema
 from mcap.writer import CompressionType, Writer
@@ -39,16 +43,18 @@ class RecoverReport:
 def recover(in_path: str | os.PathLike[str], out_path: str | os.PathLike[str]) -> RecoverReport:
     """Write every complete message, metadata and attachment of `in_path` into a new valid `out_path`.
 
-    Raises LogError if `in_path` is not an MCAP log at all (missing, empty, foreign) and
-    ValueError if `out_path` is the same file as `in_path`.
+    The copy is written beside `out_path` under a temporary name and renamed into place once finished, so
+    that a failure part-way (a full disk) leaves whatever was at `out_path` as it was. Raises LogError if
+    `in_path` is not an MCAP log at all (missing, empty, foreign), ValueError if `out_path` is the same file
+    as `in_path` (by any path), and OSError if `out_path` cannot be written.
     """
-    if os.path.exists(out_path) and os.path.samefile(in_path, out_path):
+    if same_file(in_path, out_path):
         raise ValueError(
             f"Expected an output file other than the input, got {os.fspath(out_path)!r} for both"
         )
     report = ScanReport()
     counts = {"messages": 0, "metadata": 0, "attachments": 0}
-    with open_log_bytes(in_path) as buf, open(out_path, "wb") as out:
+    with open_log_bytes(in_path) as buf, _replacing(out_path) as out:
         writer = Writer(out, chunk_size=CHUNK_SIZE_BYTES, compression=CompressionType.ZSTD)
         if len(buf) < len(MAGIC):
             report.truncated_at = len(buf)
@@ -71,6 +77,46 @@ def recover(in_path: str | os.PathLike[str], out_path: str | os.PathLike[str]) -
     )
     _log.info("recovered %s -> %s: %s", os.fspath(in_path), os.fspath(out_path), result)
     return result
+
+
+def same_file(a: str | os.PathLike[str], b: str | os.PathLike[str]) -> bool:
+    """Whether `a` and `b` name one file: the same path, a symlink to it or a hard link of it."""
+    try:
+        return os.path.samefile(a, b)
+    except (OSError, ValueError):  # one of them does not exist (or a NUL in a path)
+        try:
+            return Path(a).resolve() == Path(b).resolve()
+        except (OSError, ValueError, RuntimeError):
+            return False
+
+
+@contextlib.contextmanager
+def _replacing(out_path: str | os.PathLike[str]) -> Iterator[IO[bytes]]:
+    """A binary file to write that becomes `out_path` when the body ends without an exception.
+
+    A regular file (or none) at `out_path`, through any symlink, is replaced by a rename from a temporary
+    file beside it, which is removed if the body fails; anything else (a device such as /dev/null) is
+    written to directly.
+    """
+    target = Path(out_path).resolve()
+    if target.exists() and not target.is_file():
+        with open(target, "wb") as direct:
+            yield direct
+        return
+    target.parent.mkdir(parents=True, exist_ok=True)
+    # os.open with 0o666 leaves the mode to the umask, as open() would; an existing file keeps its mode
+    temp = target.with_name(f".{target.name}.{os.getpid()}-{secrets.token_hex(4)}.recovering")
+    handle = os.open(temp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+    try:
+        with os.fdopen(handle, "wb") as out:
+            if target.exists():
+                os.fchmod(out.fileno(), target.stat().st_mode & 0o7777)
+            yield out
+        os.replace(temp, target)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            temp.unlink()
+        raise
 
 
 def _rewrite(writer: Writer, records: Iterable[McapRecord], counts: dict[str, int]) -> None:
