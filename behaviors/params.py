@@ -18,7 +18,7 @@ class ServoParams(BaseModel):
     model_config = _STRICT
 
     kp: float = Field(ge=0.0, le=MAX_GAIN)
-    ki: float = Field(gt=0.0, le=MAX_GAIN)
+    ki: float = Field(ge=1e-6, le=MAX_GAIN)
     kd: float = Field(default=0.0, ge=0.0, le=MAX_GAIN)
     period_s: float = Field(ge=0.01, le=60.0, description="10 ms (faster than any camera frame) to 1 min")
     tolerance: float = Field(

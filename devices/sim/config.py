@@ -234,8 +234,9 @@ class MachineConfig(BaseModel):
                     "per command",
     )
     interlock_max_step_mm: float = Field(
-        default=0.010, gt=0.0, le=5.0,
-        description="largest W4 step per command (one servo period) near contact: lowering A within the zone, "
+        default=0.010, ge=1e-4, le=5.0,
+        description="largest W4 step per command (one servo period; at least 0.1 um) near contact: lowering A "
+                    "within the zone, "
                     "and x-y travel while A is inside B's counterbore",
     )
     stage_timeout_extra_s: float = Field(default=5.0, gt=0.0, le=600.0, description="stage-timeout fault")
