@@ -16,16 +16,26 @@ the points are compared on the same initial poses, stains and disturbances.
 A trial that raises is recorded with outcome "error" and the exception text; a worker process that dies
 takes only its trial with it (the trials it broke are re-run one per process, see `run_local`).
 `summarise` turns trial results into the campaign summary (`cell campaign --json`).
+
+Stopping (`StopRequest`): SIGINT, SIGTERM or SIGHUP to the campaign's process stop it without starting
+another trial: each trial in flight ends in its run's own safe stop (the workers are told through a shared
+flag polled between ticks, and SIGTERM/SIGHUP are forwarded to them, which the runner answers with the safe
+stop), its result is collected and the campaign ends `interrupted`. A worker never outlives its parent: on
+Linux the kernel sends it SIGTERM when the parent dies (`PR_SET_PDEATHSIG`), elsewhere a thread watches the
+parent's pid; either way the trial in flight ends in its safe stop and the process exits.
 """
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import logging
 import math
 import multiprocessing
 import os
 import re
+import signal
+import sys
 import threading
 import time
 import tomllib
@@ -46,6 +56,13 @@ from cell.config import CellConfig, ConfigError, config_from_dict, with_override
 ERRORS = ("center_um", "depth_um", "attitude_deg")
 PAPER_BOUNDS = {"center_um": 3.0, "depth_um": 2.0, "attitude_deg": 0.3}  # the paper's results, the bar
 ENGINES = ("local", "dask")
+MAX_TRIALS = 100_000  # trials x sweep points of one campaign
+STOP_SIGNALS = tuple(getattr(signal, name) for name in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, name))
+# The reasons of a run ended by a signal or by its campaign's stop (`cell.runner` gives the first three):
+# such a trial did not run to its end, and `--resume` runs it again.
+PARENT_DIED = "signal:parent_died"
+CAMPAIGN_STOPPED = "campaign_stopped"
+STOP_GRACE_S = 120.0  # after a stop, how long trials in flight get to end in their safe stop
 
 TrialFn = Callable[["TrialSpec"], dict[str, Any]]
 OnResult = Callable[[dict[str, Any]], None]
@@ -164,6 +181,11 @@ def plan_campaign(config: CellConfig, seed: int, trials: int, out: Path, *,
     """
     if trials < 1:
         raise CampaignError(f"--trials must be at least 1, got {trials}")
+    n_points = math.prod(len(values) for _, values in sweeps)
+    if trials * n_points > MAX_TRIALS:
+        grid = f" x {n_points} sweep points" if sweeps else ""
+        raise CampaignError(f"--trials {trials}{grid} is {trials * n_points} trials; a campaign runs at most "
+                            f"{MAX_TRIALS}")
     seeds = trial_seeds(seed, trials)
     points = sweep_points(sweeps)
     width = max(3, len(str(trials - 1)))
@@ -214,11 +236,194 @@ def run_trial(spec: TrialSpec) -> dict[str, Any]:
         cpu_start = time.thread_time()
         try:
             config = config_from_dict(spec.config, f"trial {spec.trial} config")
-            result = run_assembly(config, spec.seed, Path(spec.out), faults=list(spec.faults))
+            result = run_assembly(config, spec.seed, Path(spec.out), faults=list(spec.faults),
+                                  should_abort=_WORKER.stop_reason)
         except Exception as error:  # noqa: BLE001 - a trial that raises is a result, not a campaign crash
             return error_result(spec, error, time.perf_counter() - start, detail=traceback.format_exc())
         cpu_s = time.thread_time() - cpu_start  # the trial's thread only (not a Dask worker's own threads)
     return {**result.to_json(), **_identity(spec), "cpu_time_s": round(cpu_s, 3)}
+
+
+# --- stopping ----------------------------------------------------------------------------------
+
+
+def signal_reason(signum: int) -> str:
+    """A run's abort reason for a signal (as `cell.runner` names it): Ctrl-C is the operator's abort."""
+    if signum == getattr(signal, "SIGINT", None):
+        return "operator_abort"
+    try:
+        return f"signal:{signal.Signals(signum).name}"
+    except ValueError:
+        return f"signal:{signum}"
+
+
+def interrupted_reason(reason: str | None) -> bool:
+    """Whether a trial's reason says it was stopped from outside (a signal, its campaign) before its end."""
+    return bool(reason) and (reason == "operator_abort" or reason == CAMPAIGN_STOPPED
+                             or str(reason).startswith("signal:"))
+
+
+def is_complete(result: dict[str, Any]) -> bool:
+    """A trial that ran to its own end (whatever its outcome); one stopped from outside is not."""
+    return not result.get("interrupted") and not result.get("skipped") and not interrupted_reason(result.get("reason"))
+
+
+_STOP_CODES = {0: None, -1: CAMPAIGN_STOPPED, -2: PARENT_DIED}
+
+
+class _WorkerState:
+    """A worker process's view of its campaign: why to stop (a signal, the parent's flag, the parent's death)
+    and whether a trial is running."""
+
+    def __init__(self) -> None:
+        self.parent_pid: int | None = None
+        self.shared: Any = None  # the parent's stop flag: 0, a signal number, or a _STOP_CODES key
+        self.reason: str | None = None
+        self.in_trial = False
+        self.parent_dead = False
+
+    def stop_reason(self) -> str | None:
+        """Polled by the run between ticks (`Run(should_abort=...)`): a reason once the trial must stop."""
+        if self.reason is not None:
+            return self.reason
+        code = int(self.shared.value) if self.shared is not None else 0
+        if code:
+            return _STOP_CODES[code] if code in _STOP_CODES else signal_reason(code)
+        return None
+
+    def check_parent(self) -> bool:
+        """True (and the stop reason set) once the parent has died: this process is an orphan."""
+        if self.parent_pid is not None and os.getppid() != self.parent_pid:
+            self.parent_dead = True
+            self.reason = self.reason or PARENT_DIED
+        return self.parent_dead
+
+
+_WORKER = _WorkerState()
+
+
+def _on_worker_signal(signum: int, frame: Any) -> None:
+    """A stop signal between trials (the runner has its own handlers while a run executes): no trial starts
+    after it; an orphan exits at once, otherwise the process waits for the pool's shutdown."""
+    _WORKER.reason = _WORKER.reason or signal_reason(signum)
+    if _WORKER.check_parent() and not _WORKER.in_trial:
+        os._exit(0)
+
+
+def _set_parent_death_signal() -> bool:
+    """Linux: have the kernel send SIGTERM to this process when its parent dies. False where unavailable."""
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        return int(libc.prctl(1, int(signal.SIGTERM), 0, 0, 0)) == 0  # 1: PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        return False
+
+
+def _watch_parent(interval_s: float = 0.5) -> None:
+    """Where there is no PR_SET_PDEATHSIG: a thread polls the parent's pid; an orphan stops its trial (the run
+    polls the reason) and exits as soon as no trial runs."""
+
+    def watch() -> None:
+        while not _WORKER.check_parent():
+            time.sleep(interval_s)
+        while _WORKER.in_trial:
+            time.sleep(0.05)
+        os._exit(0)
+
+    threading.Thread(target=watch, name="campaign-parent-watch", daemon=True).start()
+
+
+def _init_worker(parent_pid: int, shared: Any) -> None:
+    """The initializer of a campaign's worker process: signal handlers, and no life beyond the parent's."""
+    _WORKER.parent_pid, _WORKER.shared = parent_pid, shared
+    if threading.current_thread() is threading.main_thread():
+        for signum in STOP_SIGNALS:
+            signal.signal(signum, _on_worker_signal)
+        if hasattr(signal, "pthread_sigmask"):
+            signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)
+    if not _set_parent_death_signal():
+        _watch_parent()
+    if _WORKER.check_parent():  # the parent died before the death signal was armed
+        os._exit(0)
+
+
+def _skipped(spec: TrialSpec, reason: str) -> dict[str, Any]:
+    return {**_identity(spec), "skipped": True, "reason": reason}
+
+
+def _in_worker(trial_fn: TrialFn, spec: TrialSpec) -> dict[str, Any]:
+    """A trial in a worker process; not started once the campaign is stopping (a "skipped" marker instead).
+
+    A signal during the trial ends it in its run's safe stop (the runner's handlers, or the stop reason it
+    polls): the result comes back as usual, and this process starts no further trial. An orphan exits after
+    its trial's safe stop (nobody is left to take the result)."""
+    reason = _WORKER.stop_reason()
+    if reason is not None:
+        return _skipped(spec, reason)
+    _WORKER.in_trial = True
+    try:
+        result = trial_fn(spec)
+    except KeyboardInterrupt:  # a SIGINT with Python's default handler in place
+        _WORKER.reason = _WORKER.reason or "operator_abort"
+        result = {**error_result(spec, KeyboardInterrupt("interrupted")), "interrupted": True}
+    finally:
+        _WORKER.in_trial = False
+    if interrupted_reason(result.get("reason")):
+        _WORKER.reason = _WORKER.reason or str(result["reason"])
+    if _WORKER.check_parent():
+        os._exit(0)
+    return result
+
+
+class StopRequest:
+    """Why (and since when) a campaign is stopping: a signal to the campaign's process, or a worker's.
+
+    `installed()` sets the handlers of SIGINT, SIGTERM and SIGHUP (main thread only) for as long as it is
+    entered; a handler only records the signal (the engines act on it at their next poll)."""
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+        self.reason: str | None = None
+        self.since: float | None = None
+
+    @property
+    def requested(self) -> bool:
+        return self.reason is not None
+
+    def request(self, reason: str, signum: int | None = None) -> None:
+        if self.reason is None:
+            self.reason, self.signum, self.since = reason, signum, time.monotonic()
+
+    def code(self) -> int:
+        """The value of the workers' shared flag."""
+        if self.signum is not None:
+            return int(self.signum)
+        return -1 if self.reason is not None else 0
+
+    def overdue(self) -> bool:
+        return self.since is not None and time.monotonic() - self.since > STOP_GRACE_S
+
+    def _handler(self, signum: int, frame: Any) -> None:
+        self.request(signal_reason(signum), signum)
+
+    def installed(self) -> Any:
+        @contextlib.contextmanager
+        def handlers() -> Any:
+            previous: dict[int, Any] = {}
+            try:
+                if threading.current_thread() is threading.main_thread():
+                    for signum in STOP_SIGNALS:
+                        previous[signum] = signal.signal(signum, self._handler)
+                yield self
+            finally:
+                for signum, old in previous.items():
+                    signal.signal(signum, old)
+
+        return handlers()
 
 
 # --- engines -----------------------------------------------------------------------------------
@@ -238,14 +443,18 @@ def _mp_context() -> Any:
     return multiprocessing.get_context("spawn")
 
 
+FORWARDED = tuple(s for s in (getattr(signal, "SIGTERM", None), getattr(signal, "SIGHUP", None)) if s is not None)
+
+
 def run_local(specs: Sequence[TrialSpec], workers: int, on_result: OnResult | None = None,
-              trial_fn: TrialFn = run_trial) -> list[dict[str, Any]]:
+              trial_fn: TrialFn = run_trial, stop: StopRequest | None = None) -> list[dict[str, Any]]:
     """Run the trials on a local process pool of `workers` processes; results in completion order.
 
     A worker that dies (a crash in native code, the OOM killer) breaks the pool: the trials it took down are
     re-run one per fresh process, so the one that kills its process is recorded as an error and the others
-    complete.
+    complete. Once `stop` is requested no trial starts; those in flight end in their safe stop.
     """
+    stop = stop or StopRequest()
     results: list[dict[str, Any]] = []
 
     def record(result: dict[str, Any]) -> None:
@@ -254,39 +463,75 @@ def run_local(specs: Sequence[TrialSpec], workers: int, on_result: OnResult | No
             on_result(result)
 
     broken: list[TrialSpec] = []
-    with ProcessPoolExecutor(max_workers=max(1, min(workers, len(specs))), mp_context=_mp_context()) as pool:
-        futures: dict[Future[dict[str, Any]], TrialSpec] = {pool.submit(_in_worker, trial_fn, spec): spec
-                                                            for spec in specs}
-        try:
-            _collect(futures, record, broken)
-        except BaseException:
-            for future in futures:
-                future.cancel()
-            raise
+    context = _mp_context()
+    shared = context.RawValue("i", 0)
+    with _pool(max(1, min(workers, len(specs))), context, shared) as pool:
+        futures: dict[Future[dict[str, Any]], TrialSpec] = {}
+        for spec in specs:
+            if stop.requested:
+                break
+            futures[pool.submit(_in_worker, trial_fn, spec)] = spec
+        _collect(futures, record, broken, stop, _Workers(pool, shared))
     for spec in sorted(broken, key=lambda s: (s.point, s.trial)):
-        with ProcessPoolExecutor(max_workers=1, mp_context=_mp_context()) as alone:
+        if stop.requested:
+            recovered = result_from_log(spec)
+            if recovered is not None:
+                record(recovered)
+            continue
+        with _pool(1, context, shared) as alone:
             lone = {alone.submit(_in_worker, trial_fn, spec): spec}
             again: list[TrialSpec] = []
-            _collect(lone, record, again)
+            _collect(lone, record, again, stop, _Workers(alone, shared))
             for spec_again in again:
-                record(error_result(spec_again, RuntimeError("the worker process running this trial died")))
+                if not stop.requested:
+                    record(error_result(spec_again, RuntimeError("the worker process running this trial died")))
     return results
 
 
-def _in_worker(trial_fn: TrialFn, spec: TrialSpec) -> dict[str, Any]:
-    """A trial in a pool process. Ctrl-C reaches the whole process group: the trial closes its log as the
-    KeyboardInterrupt unwinds, then the process ends instead of starting the next queued trial."""
-    try:
-        return trial_fn(spec)
-    except KeyboardInterrupt:
-        os._exit(130)
+def _pool(workers: int, context: Any, shared: Any) -> ProcessPoolExecutor:
+    return ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_init_worker,
+                               initargs=(os.getpid(), shared))
 
 
-def _collect(futures: dict[Future[dict[str, Any]], TrialSpec], record: OnResult, broken: list[TrialSpec]) -> None:
-    """Record results as they come; the trials of a broken pool go to `broken`."""
+class _Workers:
+    """What the parent does to a pool's workers when the campaign stops: raise the shared flag (every worker
+    polls it between ticks and before a trial), forward SIGTERM/SIGHUP (which the runner answers with the safe
+    stop; the terminal's SIGINT reaches the whole process group by itself), and at last kill."""
+
+    def __init__(self, pool: ProcessPoolExecutor, shared: Any) -> None:
+        self.pool, self.shared, self.told = pool, shared, False
+
+    def pids(self) -> list[int]:
+        try:
+            return list(getattr(self.pool, "_processes", None) or {})  # ProcessPoolExecutor's {pid: process}
+        except RuntimeError:  # changed size while copied
+            return []
+
+    def tell(self, stop: StopRequest) -> None:
+        if self.told:
+            return
+        self.told = True
+        self.shared.value = stop.code()
+        if stop.signum is not None and stop.signum in FORWARDED:
+            self._send(stop.signum)
+
+    def kill(self) -> None:
+        self._send(getattr(signal, "SIGKILL", signal.SIGTERM))
+
+    def _send(self, signum: int) -> None:
+        for pid in self.pids():
+            with contextlib.suppress(OSError):  # gone already
+                os.kill(pid, signum)
+
+
+def _collect(futures: dict[Future[dict[str, Any]], TrialSpec], record: OnResult, broken: list[TrialSpec],
+             stop: StopRequest | None = None, workers: _Workers | None = None) -> None:
+    """Record results as they come; the trials of a broken pool go to `broken`. Once `stop` is requested, the
+    trials not started are cancelled (or skipped by their worker) and those in flight are waited for."""
+    stop = stop or StopRequest()
     pending = set(futures)
     while pending:
-        # a timeout, so that Ctrl-C reaches the main thread promptly
+        # a timeout, so that a stop is acted on promptly
         done, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
         for future in done:
             spec = futures[future]
@@ -298,7 +543,42 @@ def _collect(futures: dict[Future[dict[str, Any]], TrialSpec], record: OnResult,
             elif error is not None:  # e.g. a result that does not pickle
                 record(error_result(spec, error))
             else:
-                record(future.result())
+                result = future.result()
+                if result.get("skipped"):  # a worker was told to stop (a signal to it): the campaign stops
+                    stop.request(str(result.get("reason") or CAMPAIGN_STOPPED))
+                else:
+                    record(result)
+        if stop.requested:
+            for future in pending:
+                future.cancel()
+            if workers is not None:
+                workers.tell(stop)
+                if stop.overdue():  # a trial that does not reach its safe stop: its worker is killed
+                    workers.kill()
+                    for future in pending:
+                        if not future.done():
+                            record({**error_result(futures[future], RuntimeError(
+                                f"the trial did not stop within {STOP_GRACE_S:.0f} s of {stop.reason}")),
+                                "interrupted": True})
+                    return
+
+
+def result_from_log(spec: TrialSpec) -> dict[str, Any] | None:
+    """A trial's result from its log's run summary (a worker that ended its trial's safe stop but could not
+    send the result); None without a complete log."""
+    from logs.reader import read_log
+
+    path = Path(spec.out)
+    if not path.is_file():
+        return None
+    try:
+        summary = read_log(path, topics={"/run/summary"}).last("/run/summary")
+    except Exception:  # noqa: BLE001 - an unreadable log is no result
+        return None
+    if not summary:
+        return None
+    summary = {k: v for k, v in summary.items() if k != "tick"}
+    return {**summary, **_identity(spec), "from_log": True}
 
 
 def import_distributed() -> Any:
@@ -313,7 +593,8 @@ def import_distributed() -> Any:
 
 
 def run_dask(specs: Sequence[TrialSpec], workers: int, on_result: OnResult | None = None,
-             trial_fn: TrialFn = run_trial, scheduler: str | None = None) -> list[dict[str, Any]]:
+             trial_fn: TrialFn = run_trial, scheduler: str | None = None,
+             stop: StopRequest | None = None) -> list[dict[str, Any]]:
     """Run the trials on Dask: a LocalCluster of `workers` single-threaded worker processes, or the
     cluster of the scheduler at `scheduler` (its workers should run one thread each; trials in one
     process run one at a time). A trial whose worker keeps dying is recorded as an error."""
@@ -323,11 +604,27 @@ def run_dask(specs: Sequence[TrialSpec], workers: int, on_result: OnResult | Non
     level = "info" if logging.getLogger().isEnabledFor(logging.INFO) else "warning"  # `cell -v` shows Dask's
     logging.getLogger("distributed").setLevel(level.upper())
     with dask.config.set({"logging.distributed": level}):
-        return _run_dask(distributed, specs, workers, on_result, trial_fn, scheduler)
+        return _run_dask(distributed, specs, workers, on_result, trial_fn, scheduler, stop or StopRequest())
+
+
+def _dask_worker_setup(parent_pid: int | None) -> None:
+    """On each Dask worker (its event loop, the process's main thread): stop signals recorded as for a local
+    worker (the trial runs on another thread, where the runner installs no handler, and polls the reason);
+    with a local cluster, the parent's death stops the trial too."""
+    _WORKER.parent_pid = parent_pid
+    if threading.current_thread() is threading.main_thread():
+        for signum in STOP_SIGNALS:
+            signal.signal(signum, _on_worker_signal)
+    if parent_pid is not None and not _set_parent_death_signal():
+        _watch_parent()
+
+
+def _dask_worker_stop(reason: str) -> None:
+    _WORKER.reason = _WORKER.reason or reason
 
 
 def _run_dask(distributed: Any, specs: Sequence[TrialSpec], workers: int, on_result: OnResult | None,
-              trial_fn: TrialFn, scheduler: str | None) -> list[dict[str, Any]]:
+              trial_fn: TrialFn, scheduler: str | None, stop: StopRequest) -> list[dict[str, Any]]:
     cluster = None
     if scheduler is None:
         # ":0": the dashboard (and the scheduler's HTTP routes) on a free port, never a clash on 8787
@@ -338,19 +635,37 @@ def _run_dask(distributed: Any, specs: Sequence[TrialSpec], workers: int, on_res
         client = distributed.Client(scheduler)
     results: list[dict[str, Any]] = []
     futures: dict[Any, TrialSpec] = {}
+    told = False
     try:
+        client.run(_dask_worker_setup, os.getpid() if cluster is not None else None)
         token = uuid.uuid4().hex[:8]
-        futures = {client.submit(trial_fn, spec, key=f"trial-{token}-{spec.point}-{spec.trial}", pure=False): spec
-                   for spec in specs}
-        for future in distributed.as_completed(list(futures)):
-            spec = futures[future]
+        futures = {client.submit(_in_worker, trial_fn, spec, key=f"trial-{token}-{spec.point}-{spec.trial}",
+                                 pure=False): spec for spec in specs}
+        pending = set(futures)
+        while pending:
+            if stop.requested and not told:
+                told = True
+                client.run(_dask_worker_stop, stop.reason)  # trials in flight stop safely, queued ones skip
+            if stop.requested and stop.overdue():
+                client.cancel(list(pending))
+                break
             try:
-                result = future.result()
-            except Exception as error:  # noqa: BLE001 - a killed worker (KilledWorker) or a lost result
-                result = error_result(spec, error)
-            results.append(result)
-            if on_result is not None:
-                on_result(result)
+                done = distributed.wait(list(pending), timeout=0.5, return_when="FIRST_COMPLETED").done
+            except (TimeoutError, distributed.TimeoutError):
+                continue
+            for future in done:
+                pending.discard(future)
+                spec = futures[future]
+                try:
+                    result = future.result()
+                except Exception as error:  # noqa: BLE001 - a killed worker (KilledWorker) or a lost result
+                    result = error_result(spec, error)
+                if result.get("skipped"):
+                    stop.request(str(result.get("reason") or CAMPAIGN_STOPPED))
+                    continue
+                results.append(result)
+                if on_result is not None:
+                    on_result(result)
     except BaseException:
         client.cancel(list(futures))
         raise
@@ -371,12 +686,16 @@ class CampaignRun:
     workers: int
     wall_time_s: float
     interrupted: bool = False
+    stop_reason: str | None = None
+    resumed: int = 0  # trials taken from an earlier, interrupted run of the campaign (`--resume`)
 
 
 def run_campaign(specs: Sequence[TrialSpec], *, engine: str = "local", workers: int | None = None,
                  on_result: OnResult | None = None, scheduler: str | None = None,
-                 trial_fn: TrialFn = run_trial) -> CampaignRun:
-    """Run planned trials on an engine. Ctrl-C stops it: the trials done so far are kept (interrupted)."""
+                 trial_fn: TrialFn = run_trial, stop: StopRequest | None = None) -> CampaignRun:
+    """Run planned trials on an engine. A stop (SIGINT, SIGTERM, SIGHUP; handlers installed here unless the
+    caller passes its own `stop`) ends it: no trial starts, those in flight end in their safe stop, the
+    trials done so far are kept (interrupted)."""
     if engine not in ENGINES:
         raise CampaignError(f"unknown engine {engine!r} (choose from {', '.join(ENGINES)})")
     workers = default_workers(len(specs)) if workers is None else workers
@@ -392,16 +711,21 @@ def run_campaign(specs: Sequence[TrialSpec], *, engine: str = "local", workers: 
         if on_result is not None:
             on_result(result)
 
-    interrupted = False
-    try:
-        if engine == "dask":
-            run_dask(specs, workers, record, trial_fn, scheduler)
-        else:
-            run_local(specs, workers, record, trial_fn)
-    except KeyboardInterrupt:
-        interrupted = True
+    own = stop is None
+    stop = stop or StopRequest()
+    with stop.installed() if own else contextlib.nullcontext(stop):
+        try:
+            if not specs:
+                pass
+            elif engine == "dask":
+                run_dask(specs, workers, record, trial_fn, scheduler, stop)
+            else:
+                run_local(specs, workers, record, trial_fn, stop)
+        except KeyboardInterrupt:  # not on the main thread (no handlers), or before they were in place
+            stop.request("operator_abort")
     results.sort(key=lambda r: (r["point"], r["trial"]))
-    return CampaignRun(results, list(specs), engine, workers, time.perf_counter() - start, interrupted)
+    return CampaignRun(results, list(specs), engine, workers, time.perf_counter() - start, stop.requested,
+                       stop.reason)
 
 
 # --- the summary -------------------------------------------------------------------------------
@@ -486,7 +810,8 @@ def campaign_summary(run: CampaignRun, *, seed: int, out: Path, sweeps: Sequence
                           "log_dir": str(out / f"point-{k:02d}") if sweeps else str(out), **summarise(mine)})
     return {
         "seed": seed, "engine": run.engine, "profile": profile, "out": str(out),
-        "trials_planned": len(run.specs), "interrupted": run.interrupted,
+        "trials_planned": len(run.specs), "interrupted": run.interrupted, "stop_reason": run.stop_reason,
+        "trials_resumed": run.resumed,
         "sweep": {key: list(values) for key, values in sweeps},
         "trial_seeds": [spec.seed for spec in run.specs if spec.point == 0],
         **summary,

@@ -1,14 +1,23 @@
 """What a campaign shows: the progress bar, the summary tables (rich and Markdown), the plots, the files.
 
-Files in the campaign folder: `summary.json` (`cell campaign --json`), `summary.md`, `trials.jsonl` (one
-trial result per line, appended as trials finish) and `plots/*.png`. The plots use matplotlib's object API
-(`Figure` + the Agg canvas), never pyplot.
+Files in the campaign folder: `campaign.json` (the plan, written first: what `--resume` checks and
+continues), `summary.json` (`cell campaign --json`), `summary.md`, `trials.jsonl` (one trial result per line,
+appended as trials finish, rewritten in trial order with the summary), `plots/*.png` and the trial logs
+(`trial-<i>-seed<s>.mcap`, in `point-<k>/` with a sweep). `open_folder` refuses a folder that holds anything
+else, unless `--resume` (the same plan: the trials complete in `trials.jsonl` are kept, the others run) or
+`--force` (the campaign's own outputs are deleted first; a folder with other files is still refused); while
+a campaign runs, `campaign.json` is locked (a second campaign into the folder is refused).
+The plots use matplotlib's object API (`Figure` + the Agg canvas), never pyplot.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
+import os
+import re
+import shutil
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
@@ -21,7 +30,7 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 from rich.table import Table
 
-from cell.campaign import ERRORS, PAPER_BOUNDS, OnResult, failure_key
+from cell.campaign import ERRORS, PAPER_BOUNDS, CampaignError, OnResult, TrialSpec, failure_key, is_complete
 from logs.replay import PAPER_STAGES_S, PAPER_TOTAL_S
 
 UNITS = {"center_um": "um", "depth_um": "um", "attitude_deg": "deg"}
@@ -42,8 +51,9 @@ def _rate(summary: dict[str, Any]) -> str:
 
 
 @contextmanager
-def progress_bar(total: int, stream: IO[str] | None = None) -> Iterator[OnResult]:
-    """A rich progress bar on `stream` (stderr by default); yields the per-result callback."""
+def progress_bar(total: int, stream: IO[str] | None = None, *, completed: int = 0) -> Iterator[OnResult]:
+    """A rich progress bar on `stream` (stderr by default), `completed` trials done before; yields the
+    per-result callback."""
     import sys
 
     console = Console(file=stream or sys.stderr)
@@ -51,7 +61,7 @@ def progress_bar(total: int, stream: IO[str] | None = None) -> Iterator[OnResult
     columns = (TextColumn("[bold]campaign"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.description}"),
                TimeElapsedColumn(), TextColumn("eta"), TimeRemainingColumn())
     with Progress(*columns, console=console, transient=False) as progress:
-        task = progress.add_task("", total=total)
+        task = progress.add_task("", total=total, completed=completed)
 
         def advance(result: dict[str, Any]) -> None:
             counts["success" if result.get("outcome") == "success" else "other"] += 1
@@ -266,7 +276,12 @@ class TrialLog:
     def __init__(self, path: Path) -> None:
         path.parent.mkdir(parents=True, exist_ok=True)
         self.path = path
-        self._file = path.open("w", encoding="utf-8")
+        self._file = path.open("a", encoding="utf-8")
+        if self._file.tell() > 0:  # resumed: a line cut short by a kill must not swallow the next one
+            with path.open("rb") as old:
+                old.seek(-1, os.SEEK_END)
+                if old.read(1) != b"\n":
+                    self._file.write("\n")
 
     def __call__(self, result: dict[str, Any]) -> None:
         self._file.write(json.dumps(result, default=str) + "\n")
@@ -282,6 +297,188 @@ def write_outputs(summary: dict[str, Any], results: Sequence[dict[str, Any]], ou
     plots = write_plots(summary, results, out / "plots")
     summary = {**summary, "files": {"summary_json": str(out / "summary.json"), "summary_md": str(out / "summary.md"),
                                     "trials_jsonl": str(out / "trials.jsonl"), "plots": [str(p) for p in plots]}}
+    trials = out / "trials.jsonl.tmp"
+    trials.write_text("".join(json.dumps(r, default=str) + "\n" for r in results), encoding="utf-8")
+    os.replace(trials, out / "trials.jsonl")  # in trial order, one line per trial (a resumed run's too)
     (out / "summary.json").write_text(json.dumps(summary, indent=2, default=str) + "\n", encoding="utf-8")
     (out / "summary.md").write_text(markdown(summary), encoding="utf-8")
     return summary
+
+
+# --- the campaign folder -----------------------------------------------------------------------
+
+CAMPAIGN_JSON = "campaign.json"
+OWN_FILES = frozenset({CAMPAIGN_JSON, "summary.json", "summary.md", "trials.jsonl", "trials.jsonl.tmp"})
+PLAN_KEYS = ("seed", "trials", "sweep", "profile", "faults", "config")
+_TRIAL_FILE = re.compile(r"trial-\d+-seed\d+(\.[^/\\]+)?")  # a trial's log, partial, recovered or lock file
+_POINT_DIR = re.compile(r"point-\d+")
+
+
+def plan_record(*, seed: int, trials: int, sweeps: Sequence[tuple[str, Sequence[Any]]], faults: Sequence[str],
+                profile: str | None, config: dict[str, Any]) -> dict[str, Any]:
+    """What `campaign.json` records of a campaign's plan (the trial seeds derive from seed and trials)."""
+    record = {"format": "microcell-campaign/1", "seed": seed, "trials": trials,
+              "sweep": [[key, list(values)] for key, values in sweeps], "profile": profile, "faults": list(faults),
+              "config": config}
+    return dict(json.loads(json.dumps(record, default=str)))
+
+
+def _own(entry: Path, top: bool = True) -> bool:
+    """An entry the campaign itself writes (no symlink: --force must not follow one out of the folder)."""
+    if entry.is_symlink():
+        return False
+    if entry.is_file():
+        return _TRIAL_FILE.fullmatch(entry.name) is not None or (top and entry.name in OWN_FILES)
+    if not entry.is_dir():
+        return False
+    if top and entry.name == "plots":
+        return all(p.suffix == ".png" and p.is_file() and not p.is_symlink() for p in entry.iterdir())
+    if top and _POINT_DIR.fullmatch(entry.name):
+        return all(_own(p, top=False) for p in entry.iterdir())
+    return False
+
+
+def _shown(path: Path) -> str:
+    return str(path).encode("ascii", "backslashreplace").decode("ascii") if not str(path).isprintable() else str(path)
+
+
+def _check_path(out: Path) -> None:
+    if out.exists() and not out.is_dir():
+        raise CampaignError(f"--out {_shown(out)}: is a file, not a folder")
+    existing = out.parent
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    if existing.exists() and not existing.is_dir():
+        raise CampaignError(f"--out {_shown(out)}: {_shown(existing)} is a file, not a folder")
+
+
+def _differences(mine: Any, theirs: Any, key: str = "") -> str | None:
+    """The first dotted key where two JSON values differ, with both values."""
+    if isinstance(mine, dict) and isinstance(theirs, dict):
+        for k in list(mine) + [k for k in theirs if k not in mine]:
+            found = _differences(mine.get(k), theirs.get(k), f"{key}.{k}" if key else str(k))
+            if found:
+                return found
+        return None
+    if mine != theirs:
+        return f"{key}: {json.dumps(mine)} now, {json.dumps(theirs)} in the folder's campaign"
+    return None
+
+
+class CampaignFolder:
+    """The campaign's `--out` folder, checked and locked (`open_folder`); `done`: the trials kept from an
+    earlier run of the same campaign (`--resume`)."""
+
+    def __init__(self, out: Path, lock: IO[str] | None, done: list[dict[str, Any]]) -> None:
+        self.out, self._lock, self.done = out, lock, done
+
+    def close(self) -> None:
+        if self._lock is not None:
+            self._lock.close()
+            self._lock = None
+
+
+def _locked(path: Path, out: Path) -> IO[str]:
+    handle = path.open("r+", encoding="utf-8")
+    try:
+        import fcntl
+
+        fcntl.flock(handle.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except ImportError:  # not POSIX: no lock
+        pass
+    except OSError:
+        handle.close()
+        raise CampaignError(f"--out {_shown(out)}: another campaign is running in this folder") from None
+    return handle
+
+
+def open_folder(out: Path, record: dict[str, Any], specs: Sequence[TrialSpec], *, resume: bool = False,
+                force: bool = False) -> CampaignFolder:
+    """Check `out` for a campaign (CampaignError naming it, nothing written, if refused), then write its plan
+    (`campaign.json`, locked until `close`). A non-empty folder is refused unless `resume` (the folder's
+    campaign must have the same plan; its complete trials are kept) or `force` (the folder's campaign outputs
+    are deleted; anything else in it is refused)."""
+    if resume and force:
+        raise CampaignError("--resume and --force: choose one (continue the campaign, or replace it)")
+    shown = _shown(out)
+    try:
+        _check_path(out)
+        entries = sorted(out.iterdir()) if out.is_dir() else []
+        if entries and not (resume or force):
+            raise CampaignError(f"--out {shown}: the folder is not empty ({len(entries)} entries, e.g. "
+                                f"{entries[0].name!r}); --resume continues the campaign there, --force replaces "
+                                "its outputs, or choose another folder")
+        if entries and force:
+            foreign = [e for e in entries if not _own(e)]
+            if foreign:
+                raise CampaignError(f"--out {shown}: holds {foreign[0].name!r}, which is no campaign output; "
+                                    "--force deletes only a campaign's own files (move it, or choose another folder)")
+            lock = _locked(out / CAMPAIGN_JSON, out) if (out / CAMPAIGN_JSON).is_file() else None
+            try:
+                for entry in entries:
+                    if entry.is_dir():
+                        shutil.rmtree(entry)
+                    else:
+                        entry.unlink()
+            finally:
+                if lock is not None:
+                    lock.close()
+            entries = []
+        if entries:  # resume
+            return _resume(out, record, specs)
+        out.mkdir(parents=True, exist_ok=True)
+        plan = out / CAMPAIGN_JSON
+        try:
+            with plan.open("x", encoding="utf-8") as handle:
+                handle.write(json.dumps(record, indent=2) + "\n")
+        except FileExistsError:
+            raise CampaignError(f"--out {shown}: another campaign started in this folder") from None
+        return CampaignFolder(out, _locked(plan, out), [])
+    except OSError as error:
+        raise CampaignError(f"--out {shown}: {error.strerror or error}") from None
+    except ValueError as error:  # a NUL in the path
+        raise CampaignError(f"--out {shown}: {error}") from None
+
+
+def _resume(out: Path, record: dict[str, Any], specs: Sequence[TrialSpec]) -> CampaignFolder:
+    shown = _shown(out)
+    plan = out / CAMPAIGN_JSON
+    if not plan.is_file():
+        raise CampaignError(f"--out {shown}: --resume needs the folder's {CAMPAIGN_JSON} (the plan of the campaign "
+                            "there), and it has none; use --force to replace what is there, or another folder")
+    lock = _locked(plan, out)
+    try:
+        try:
+            theirs = json.loads(plan.read_text(encoding="utf-8"))
+        except (UnicodeDecodeError, json.JSONDecodeError) as error:
+            raise CampaignError(f"--out {shown}: {CAMPAIGN_JSON} is unreadable ({error}); use --force") from None
+        if not isinstance(theirs, dict):
+            raise CampaignError(f"--out {shown}: {CAMPAIGN_JSON} is no campaign plan; use --force")
+        for key in PLAN_KEYS:
+            found = _differences(record.get(key), theirs.get(key), key)
+            if found:
+                raise CampaignError(f"--out {shown}: --resume needs the same campaign, and {found} (give the same "
+                                    "--seed, --trials, --sweep, --profile, --fault and --config, or use --force)")
+        done = _complete_trials(out / "trials.jsonl", specs)
+    except BaseException:
+        lock.close()
+        raise
+    return CampaignFolder(out, lock, done)
+
+
+def _complete_trials(path: Path, specs: Sequence[TrialSpec]) -> list[dict[str, Any]]:
+    """The trials of `specs` with a complete result in `trials.jsonl` (the last one of each)."""
+    if not path.is_file():
+        return []
+    wanted = {(s.point, s.trial): s for s in specs}
+    done: dict[tuple[int, int], dict[str, Any]] = {}
+    with path.open(encoding="utf-8", errors="replace") as lines:
+        for line in lines:
+            with contextlib.suppress(json.JSONDecodeError):
+                result = json.loads(line)
+                if not isinstance(result, dict):
+                    continue
+                spec = wanted.get((result.get("point"), result.get("trial")))  # type: ignore[arg-type]
+                if spec is not None and result.get("seed") == spec.seed and is_complete(result):
+                    done[(spec.point, spec.trial)] = result
+    return [done[key] for key in sorted(done)]
