@@ -75,6 +75,7 @@ class CellContext:
     failures: list[FailureRecord] = field(default_factory=list)
     blackboard_writes: list[tuple[str, Any, Any, str]] = field(default_factory=list)
     part_released: bool = False  # set by the release leaf: from then on the vacuum may be off
+    release_w4_z_mm: float | None = None  # W4's z when the vacuum let go of A (the safe stop lifts from it)
 
     def now_s(self) -> float:
         """Run time in seconds."""

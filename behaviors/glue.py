@@ -49,15 +49,18 @@ class ReleaseVacuum(CellLeaf):
     def update(self) -> Status:
         self.command("vacuum", "vacuum_off")
         self.ctx.part_released = True  # before the call: the watchdog must not take the release for a loss
+        self.ctx.release_w4_z_mm = float(self.ctx.devices.w4.position()["z"])
         self.ctx.devices.vacuum.vacuum_off()
         return Status.SUCCESS
 
 
 class EnsureVacuumOn(CellLeaf):
-    """Preparation: A must be held (idempotent vacuum on)."""
+    """Preparation: A must be held, and the operator's preparation left the vacuum on (paper step 0).
+
+    The suction is never switched on here: once it has dropped, A may have shifted or fallen off the sucker,
+    and switching it back on would carry on with a part in an unknown place (or none)."""
 
     def update(self) -> Status:
-        self.ctx.devices.vacuum.vacuum_on()
         if not self.ctx.devices.vacuum.is_on():
-            return self.fail("vacuum_loss", "the vacuum does not hold")
+            return self.fail("vacuum_loss", "the vacuum is off: A is not held as the preparation left it")
         return Status.SUCCESS

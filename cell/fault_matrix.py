@@ -119,6 +119,8 @@ def violations(case: FaultCase, result: RunResult, log_problems: list[str]) -> l
     moving = [s for s in state.get("stages_moving", []) if not s.startswith("unknown")]
     if moving:
         found.append(f"still moving: {moving}")
+    if state.get("safe") is False and result.outcome != "failed":
+        found.append(f"unsafe but reported {result.outcome}: {state.get('unsafe')}")
     if truth.get("gap_um", 1e9) < 0.0:
         found.append(f"A below B's floor: gap {truth['gap_um']:.1f} um")
     return found

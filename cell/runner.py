@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import collections
 import logging
+import math
 import subprocess
 import time
 from collections.abc import Callable, Sequence
@@ -17,10 +18,12 @@ from py_trees.common import Status
 
 from behaviors.context import CellContext, FailureRecord, Preparation
 from behaviors.leaf import CellLeaf
-from behaviors.safety import start_lift, stop_all
 from cell.calibration_store import load_calibration
 from cell.config import CellConfig, ConfigError
 from cell.preparation import preparation_of
+from cell.run_log import RunLog
+from cell.safe_stop import CellKnowledge, SafeStop, SafeStopReport
+from cell.stop_signals import stop_signals
 from cell.supervisor import Supervisor, Transition
 from cell.ticklog import VisitRecorder, handlers_of, reason_of, structure
 from cell.tree import ASSEMBLY, SAFE_ABORT, assembly_tree
@@ -30,7 +33,6 @@ from devices.drivers.registry import DriverError
 from devices.drivers.sim import SIM_EXTRA
 from devices.protocols import DeviceError
 from devices.sim import SimCell
-from logs.recorder import Recorder
 from perception.calibration import CellCalibration
 
 log = logging.getLogger(__name__)
@@ -59,6 +61,7 @@ class RunResult:
     failures: list[dict[str, Any]] = field(default_factory=list)
     final_state: dict[str, Any] = field(default_factory=dict)
     cycle_time_s: float | None = None  # sim time when A was released and the sucker lifted (no inspection)
+    log_error: str | None = None  # why the log could not be written whole (then `log` is the fallback, if any)
 
     def to_json(self) -> dict[str, Any]:
         return {
@@ -69,6 +72,7 @@ class RunResult:
             "truth": self.truth, "supervisor": self.supervisor, "failures": self.failures,
             "final_state": self.final_state,
             "cycle_time_s": None if self.cycle_time_s is None else round(self.cycle_time_s, 3),
+            "log_error": self.log_error,
         }
 
 
@@ -94,6 +98,17 @@ def _jsonable(value: Any) -> Any:
     if isinstance(value, float | int | str | bool) or value is None:
         return value
     return repr(value)
+
+
+@dataclass(frozen=True)
+class _Stop:
+    """How the tick loop ended: the outcome so far, its reason and leaf, and whether the runner's own safe
+    stop must run (not after a success, nor after the tree's safe stop completed)."""
+
+    outcome: str
+    reason: str
+    failed_leaf: str | None = None
+    safe_stop: bool = True
 
 
 def _faulting_leaf(error: BaseException) -> str | None:
@@ -125,6 +140,8 @@ class Run:
         self._pause_requested = False
         self._resume_requested = False
         self._abort_requested: str | None = None
+        self._paused_ns = 0  # run time spent paused (not counted toward run.max_sim_time_s)
+        self._check_pauses(config)
         self.clock = WallClock() if realtime else SimClock()
         try:
             self.devices = build_devices(parse_devices_config(config.devices), self.clock,
@@ -250,34 +267,70 @@ class Run:
         self._emit("/sim/truth", {**truth, **state, "a_rel_b_um": ((a - b) * 1000.0).tolist()})
         return dict(truth)
 
-    def _fault_stop(self, reason: str) -> None:
-        """The runner's own safe stop (the tree cannot run it after a fault): stop, UV off, lift A."""
-        problems = stop_all(self.devices)
-        problems += start_lift(self.devices, self.config.process.lift_clear_mm)
-        deadline = self.clock.now_ns() + 30 * NS_PER_S
-        while self.devices.w4.is_moving() and self.clock.now_ns() < deadline:
-            self.clock.advance(self.config.run.tick_s)
-        self._emit("/device", {"device": "cell", "command": "fault_stop",
-                               "args": {"reason": reason, "problems": problems}})
-
     # --- the run --------------------------------------------------------------------------
 
     def execute(self) -> RunResult:
+        """Run the assembly; every way out of the tick loop (any exception, a signal, a log failure) ends in
+        the safe stop, whose effect is checked from the devices. LogInUseError if another run holds `out`."""
         py_trees.blackboard.Blackboard.clear()
         wall_start = time.perf_counter()
-        self.out.parent.mkdir(parents=True, exist_ok=True)
+        self.rec = RunLog(self.out)
         try:
-            with Recorder(self.out) as rec:
-                self.rec = rec
+            self.rec.open()
+        except BaseException:
+            self._close_devices()
+            raise
+        try:
+            with stop_signals(self.request_abort):
                 result = self._execute(wall_start)
-                rec.write("/run/summary", result.to_json(), self._log_time())
+                self.rec.finish(result.to_json(), self._log_time())
+                result.log = str(self.rec.written) if self.rec.written else ""
+                result.log_error = self.rec.error
         finally:
-            for problem in close_devices(self.devices):
-                log.warning("closing devices: %s", problem)
+            self._close_devices()
         return result
+
+    def _close_devices(self) -> None:
+        try:
+            problems = close_devices(self.devices)
+        except Exception as error:  # noqa: BLE001 - closing must not hide the run's result
+            problems = [repr(error)]
+        for problem in problems:
+            log.warning("closing devices: %s", problem)
 
     def _execute(self, wall_start: float) -> RunResult:
         self._write_metadata()
+        supervisor = Supervisor(on_change=self._on_transition)
+        self.knowledge = self._knowledge()
+        try:
+            stop = self._assemble(supervisor)
+        except BaseException as error:  # noqa: BLE001 - whatever escapes the tree ends in the safe stop
+            stop = self._software_fault(error)
+        if stop.safe_stop:
+            self._safe_stop(stop.reason)
+        report = self._check_safe_state()
+        outcome, reason = stop.outcome, stop.reason
+        if outcome == "success":
+            outcome, reason = self._inspect()
+        elif not report.safe:
+            outcome, reason = "failed", f"{reason}; unsafe: {'; '.join(report.unsafe)}"
+        self._end_supervision(supervisor, outcome, reason, stop.failed_leaf)
+        if outcome != "success":
+            self._guarded(lambda: self._dump_flight_recorder(stop.failed_leaf or reason))
+        truth = self._guarded(self._emit_truth)
+        measured = py_trees.blackboard.Blackboard.storage.get("/measured", {})
+        ctx = getattr(self, "ctx", None)
+        failures = ctx.failures if ctx is not None else []
+        result = RunResult(outcome, reason, stop.failed_leaf, self.tick, self.clock.now_ns() / NS_PER_S,
+                           time.perf_counter() - wall_start, str(self.out), self.seed, dict(self.stages),
+                           dict(measured) if isinstance(measured, dict) else {}, truth, supervisor.state,
+                           [{"leaf": f.leaf, "reason": f.reason, "t_s": f.t_ns / NS_PER_S} for f in failures])
+        result.final_state = {"part_released": self._released(), **report.to_json()}
+        result.cycle_time_s = self.cycle_time_s
+        return result
+
+    def _assemble(self, supervisor: Supervisor) -> _Stop:
+        """Build the tree and tick it until it ends or something stops it."""
         prep = self.preparation
         assert prep is not None  # checked in __init__
         self.ctx = CellContext(self.devices, self.clock, self.calibration, prep, self.config.process,
@@ -288,11 +341,9 @@ class Run:
         visits = VisitRecorder()
         tree.setup(context=self.ctx)
         self._emit("/tree/structure", structure(root))
-        supervisor = Supervisor(on_change=self._on_transition)
         supervisor.send("load", reason="calibration and preparation loaded")
         supervisor.send("start", reason=f"seed {self.seed}")
         assembly = next(node for node in root.iterate() if node.name == ASSEMBLY)
-        outcome, reason, failed_leaf = "failed", "", None
         max_ns = self.config.run.max_sim_time_s * NS_PER_S
         while True:
             self.tick += 1
@@ -304,67 +355,155 @@ class Run:
                 for node in root.tick():
                     visits.run(node)
             except Exception as error:  # noqa: BLE001 - every fault must end in the safe stop
-                failed_leaf = _faulting_leaf(error)
-                if isinstance(error, DeviceError):
-                    reason = f"fault:{error.device}:{error.code}"
-                else:
-                    reason = f"fault:software:{type(error).__name__}"
-                    log.exception("software fault in %s", failed_leaf)
-                    self.rec.log("ERROR", f"{reason} in {failed_leaf}: {error!r}", self._log_time(),
-                                 name="cell.runner")
-                self.ctx.failures.append(FailureRecord(failed_leaf or "?", "", reason, str(error),
-                                                       self.clock.now_ns()))
+                stop = self._software_fault(error)
                 self._after_tick(root, visits, time.perf_counter_ns() - t0)
-                self._fault_stop(reason)
-                supervisor.send("abort", reason=reason)
-                outcome = "aborted"
-                break
+                tree.interrupt()
+                return stop
             self._after_tick(root, visits, time.perf_counter_ns() - t0)
+            if self.rec.failed:
+                tree.interrupt()
+                return _Stop("aborted", self._log_fault())
             if root.status != Status.RUNNING:
-                outcome, reason, failed_leaf = self._conclude(root, assembly, supervisor)
-                break
-            stop = self._external_stop()
-            if stop is None and self._pause_due() and self._at_safe_point():
-                stop = self._hold(supervisor)
-            if stop is not None:
+                return self._conclude(root, assembly)
+            external = self._external_stop()
+            if external is None and self._pause_due() and self._at_safe_point():
+                external = self._hold(supervisor)
+            if external is not None:
                 tree.interrupt()
-                self._fault_stop(stop)
-                supervisor.send("estop" if stop.startswith("estop") else "abort", reason=stop)
-                outcome, reason = "aborted", stop
-                break
-            if self.clock.now_ns() > max_ns:
+                return _Stop("aborted", external)
+            if self.clock.now_ns() - self._paused_ns > max_ns:
                 tree.interrupt()
-                reason = f"timeout: no result after {self.config.run.max_sim_time_s:.0f} s"
-                self._fault_stop(reason)
-                supervisor.send("abort", reason=reason)
-                outcome = "aborted"
-                break
+                return _Stop("aborted", f"timeout: no result after {self.config.run.max_sim_time_s:g} s")
             self.clock.advance(self.config.run.tick_s)
-        if outcome != "success":
-            self._dump_flight_recorder(failed_leaf or reason)
-        truth = self._emit_truth()
-        measured = py_trees.blackboard.Blackboard.storage.get("/measured", {})
-        result = RunResult(outcome, reason, failed_leaf, self.tick, self.clock.now_ns() / NS_PER_S,
-                         time.perf_counter() - wall_start, str(self.out), self.seed, dict(self.stages),
-                         dict(measured), truth, supervisor.state,
-                         [{"leaf": f.leaf, "reason": f.reason, "t_s": f.t_ns / NS_PER_S}
-                          for f in self.ctx.failures])
-        result.final_state = self._final_state()
-        result.cycle_time_s = self.cycle_time_s
-        return result
 
-    def _final_state(self) -> dict[str, Any]:
-        """What the devices say at the end (the safe state is checked against this, not against truth)."""
-        devices = self.devices
-        state: dict[str, Any] = {"uv_on": devices.uv.is_on(), "vacuum_on": devices.vacuum.is_on(),
-                                 "part_released": self.ctx.part_released}
+    def _log_fault(self) -> str:
+        """The stop reason for a failed log: `fault:log:<errno name or exception type>`."""
+        return f"fault:log:{(self.rec.error or 'error').split(':', 1)[0]}"
+
+    def _software_fault(self, error: BaseException) -> _Stop:
+        """A device fault (DeviceError) or anything else raised in the tick path: its reason and leaf."""
+        failed_leaf = _faulting_leaf(error)
+        if isinstance(error, DeviceError):
+            reason = f"fault:{error.device}:{error.code}"
+        elif isinstance(error, KeyboardInterrupt):
+            reason = "operator_abort"
+        else:
+            reason = f"fault:software:{type(error).__name__}"
+            log.error("software fault in %s", failed_leaf, exc_info=error)
+            self.rec.log("ERROR", f"{reason} in {failed_leaf}: {error!r}"[:2000], self._log_time(), name="cell.runner")
+        ctx = getattr(self, "ctx", None)
+        if ctx is not None:
+            ctx.failures.append(FailureRecord(failed_leaf or "?", "", reason, str(error)[:2000], self.clock.now_ns()))
+        return _Stop("aborted", reason, failed_leaf)
+
+    def _guarded(self, fn: Callable[[], Any]) -> Any:
+        """`fn()`, or None if it raises: for what comes after the safe stop (truth, notes), never before it."""
         try:
-            state["stages_moving"] = [name for name in ("w1", "w4", "w5") if getattr(devices, name).is_moving()]
-        except DeviceError as error:
-            state["stages_moving"] = [f"unknown: {error}"]
-        return state
+            return fn()
+        except Exception as error:  # noqa: BLE001
+            log.warning("after the safe stop: %r", error)
+            return None
+
+    def _released(self) -> bool:
+        ctx = getattr(self, "ctx", None)
+        return bool(ctx is not None and ctx.part_released)
+
+    def _knowledge(self) -> CellKnowledge | None:
+        """Where A and B are at the start by the cell's own knowledge (the preparation, W4's and W5's z)."""
+        try:
+            w4_z = float(self.devices.w4.position()["z"])
+            w5_z = float(self.devices.w5.position()["z"])
+        except Exception as error:  # noqa: BLE001 - then the safe stop can only lift by lift_clear_mm
+            log.warning("no start positions for the safe stop's clearance: %r", error)
+            return None
+        assert self.preparation is not None
+        return CellKnowledge(self.preparation, self.config.process, w4_z, w5_z)
+
+    def _stopper(self) -> SafeStop:
+        process = self.config.process
+        return SafeStop(self.devices, self.clock, self.knowledge, process.lift_clear_mm, self.config.run.tick_s,
+                        process.safe_stop_timeout_s)
+
+    def _release_z(self) -> float | None:
+        ctx = getattr(self, "ctx", None)
+        return ctx.release_w4_z_mm if ctx is not None and ctx.part_released else None
+
+    def _safe_stop(self, reason: str) -> None:
+        """The runner's own safe stop (the tree cannot run it after a fault): stop, UV off, lift A clear."""
+        report = self._stopper().stop(self._release_z())
+        self._emit_safe("/device", {"device": "cell", "command": "fault_stop",
+                                    "args": {"reason": reason, "problems": report.problems}})
+
+    def _check_safe_state(self) -> SafeStopReport:
+        """The safe state checked from the devices; if the tree's own safe stop left it short, the runner's
+        safe stop runs once more (it lifts from where A is) and the check is repeated."""
+        stopper = self._stopper()
+        report = stopper.check(SafeStopReport(), self._release_z())
+        if report.safe or self._finished_assembly():
+            return report
+        self._safe_stop("safe state not reached: " + "; ".join(report.unsafe))
+        return stopper.check(SafeStopReport(), self._release_z())
+
+    def _finished_assembly(self) -> bool:
+        """The tree released A and lifted the sucker: nothing more to make safe than it did."""
+        return self.cycle_time_s is not None
+
+    def _emit_safe(self, topic: str, payload: dict[str, Any]) -> None:
+        self._guarded(lambda: self._emit(topic, payload))
+
+    def _inspect(self) -> tuple[str, str]:
+        """The cell's own final inspection: success only if the part is assembled within the configured
+        tolerances (and the measured gap inside the glue's bonding range); else `rejected`."""
+        process = self.config.process
+        measured = py_trees.blackboard.Blackboard.storage.get("/measured", {})
+        if not isinstance(measured, dict):
+            return "rejected", "rejected: no final inspection"
+        problems = []
+        for key, bound in (("center_um", process.accept_center_um), ("depth_um", process.accept_depth_um),
+                           ("attitude_deg", process.accept_attitude_deg)):
+            value = measured.get(key)
+            if not isinstance(value, float | int) or not math.isfinite(value):
+                problems.append(f"{key} not measured")
+            elif abs(value) > bound:
+                problems.append(f"{key} {value:.3f} beyond {bound:g}")
+        depth = measured.get("depth_um")
+        if isinstance(depth, float | int) and math.isfinite(depth):
+            gap_um = process.glue_gap_um + depth
+            if not process.glue_bond_gap_min_um <= gap_um <= process.glue_bond_gap_max_um:
+                problems.append(f"gap {gap_um:.1f} um outside the glue's bonding range "
+                                f"[{process.glue_bond_gap_min_um:g}, {process.glue_bond_gap_max_um:g}] um")
+        if problems:
+            return "rejected", "rejected: " + "; ".join(problems)
+        return "success", ""
+
+    def _end_supervision(self, supervisor: Supervisor, outcome: str, reason: str, leaf: str | None) -> None:
+        """The supervisor's last transition, from wherever it is (never raising: the run is already over)."""
+        if outcome == "success":
+            event, why = "complete", "assembled"
+        elif outcome == "aborted":
+            event = "estop" if reason.startswith("estop") else "abort"
+            why = f"{leaf}: {reason}" if leaf else reason
+        else:
+            event, why = "fail", f"{leaf}: {reason}" if leaf else reason
+        try:
+            if supervisor.state == "idle":
+                supervisor.send("load", reason="stopping before the start")
+            if supervisor.state == "paused" and event == "fail":
+                event = "abort"
+            supervisor.send(event, reason=why)
+        except Exception as error:  # noqa: BLE001 - e.g. the log failed while the transition was written
+            log.warning("supervisor: %r", error)
 
     # --- supervision: pause, resume, abort -----------------------------------------------------
+
+    def _check_pauses(self, config: CellConfig) -> None:
+        """Scripted pauses must fit the run: each asked for and held within run.max_sim_time_s."""
+        limit_s = config.run.max_sim_time_s
+        for at_s, hold_s in self._pauses:
+            inside = all(math.isfinite(v) and 0.0 <= v <= limit_s for v in (at_s, hold_s))
+            if not inside:
+                raise ConfigError(f"--pause-at {at_s:g}:{hold_s:g}: the time and the hold must each lie within "
+                                  f"[0, run.max_sim_time_s = {limit_s:g}] s")
 
     def request_pause(self) -> None:
         """Pause at the next safe point (thread- and signal-safe: it only sets a flag)."""
@@ -392,23 +531,30 @@ class Run:
         hold_s = self._pauses.pop(0)[1] if self._pauses and not self._pause_requested else None
         self._pause_requested = self._resume_requested = False
         supervisor.send("pause", reason=f"operator pause at a safe point, tick {self.tick}")
-        resume_ns = None if hold_s is None else self.clock.now_ns() + round(hold_s * NS_PER_S)
-        while True:
-            stop = self._external_stop()
-            if stop is not None:
-                return stop
-            if self._resume_requested or (resume_ns is not None and self.clock.now_ns() >= resume_ns):
-                break
-            self.clock.advance(self.config.run.tick_s)
+        paused_at_ns = self.clock.now_ns()
+        resume_ns = None if hold_s is None else paused_at_ns + round(hold_s * NS_PER_S)
+        try:
+            while True:
+                stop = self._external_stop()
+                if stop is not None:
+                    return stop
+                if self._resume_requested or (resume_ns is not None and self.clock.now_ns() >= resume_ns):
+                    break
+                if self.rec.failed:
+                    return self._log_fault()
+                self.clock.advance(self.config.run.tick_s)
+        finally:
+            self._paused_ns += self.clock.now_ns() - paused_at_ns  # a pause does not count toward max_sim_time_s
         self._resume_requested = False
         supervisor.send("resume", reason=f"resumed after {'operator request' if hold_s is None else f'{hold_s:.1f} s'}")
         return None
 
     def _external_stop(self) -> str | None:
-        """Supervision between ticks: e-stop, the vacuum watchdog, an operator's abort."""
+        """Supervision between ticks: e-stop, the vacuum watchdog (from the first tick: the preparation left
+        A held), an operator's abort or a signal."""
         if self.sim is not None and self.sim.estop_requested(self.clock.now_ns()):
             return "estop"
-        if not self.ctx.part_released and self.tick > 1 and not self.devices.vacuum.is_on():
+        if not self.ctx.part_released and not self.devices.vacuum.is_on():
             return "fault:vacuum:vacuum_loss"
         if self._abort_requested is not None:
             return self._abort_requested
@@ -416,20 +562,18 @@ class Run:
             return self.should_abort()
         return None
 
-    def _conclude(self, root: py_trees.behaviour.Behaviour, assembly: py_trees.behaviour.Behaviour,
-                  supervisor: Supervisor) -> tuple[str, str, str | None]:
+    def _conclude(self, root: py_trees.behaviour.Behaviour, assembly: py_trees.behaviour.Behaviour) -> _Stop:
+        """How the tree ended: assembled, or a leaf's failure answered by the tree's own safe stop (the
+        runner's runs too if that did not complete)."""
         if assembly.status == Status.SUCCESS:
-            supervisor.send("complete", reason="assembled")
-            return "success", "", None
+            return _Stop("success", "", None, safe_stop=False)
         failure = next((f for f in reversed(self.ctx.failures) if f.leaf != "SafeStop"), None)
         reason = failure.reason if failure else reason_of(assembly)
         leaf = failure.leaf if failure else None
         safe = next(node for node in root.iterate() if node.name == SAFE_ABORT)
         if safe.status == Status.SUCCESS:
-            supervisor.send("abort", reason=f"{leaf}: {reason}")
-            return "aborted", reason, leaf
-        supervisor.send("fail", reason=f"{leaf}: {reason}; safe stop did not complete")
-        return "failed", reason, leaf
+            return _Stop("aborted", reason, leaf, safe_stop=False)
+        return _Stop("failed", f"{reason}; the tree's safe stop did not complete", leaf)
 
 
 def run_assembly(config: CellConfig, seed: int, out: Path, **kwargs: Any) -> RunResult:

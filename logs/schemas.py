@@ -193,7 +193,7 @@ SIM_TRUTH: JsonSchema = {
 RUN_SUMMARY = _record(
     "microcell.RunSummary",
     {
-        "outcome": {"type": "string", "enum": ["success", "failed", "aborted"]},
+        "outcome": {"type": "string", "enum": ["success", "rejected", "failed", "aborted"]},
         "reason": STRING,
         "failed_leaf": OPTIONAL_STRING,
         "ticks": {"type": "integer", "minimum": 0},
@@ -208,8 +208,9 @@ RUN_SUMMARY = _record(
         "failures": {"type": "array", "items": OBJECT},
         "final_state": OBJECT,
         "cycle_time_s": NUMBER_OR_NULL,
+        "log_error": OPTIONAL_STRING,
     },
-    optional=("log", "supervisor", "failures", "final_state", "cycle_time_s"),
+    optional=("log", "supervisor", "failures", "final_state", "cycle_time_s", "log_error"),
 )
 
 _FOXGLOVE_TIME: JsonSchema = {

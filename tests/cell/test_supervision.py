@@ -15,6 +15,7 @@ import pytest
 
 from cell.config import CellConfig
 from cell.runner import Run, run_assembly
+from cell.run_log import partial_path
 from logs.reader import read_log
 
 
@@ -60,21 +61,29 @@ def test_estop_ends_estopped_and_safe(tmp_path: Path) -> None:
     assert read_log(tmp_path / "estop.mcap").last("/run/summary") is not None
 
 
-def test_ctrl_c_aborts_safely_and_closes_the_log(tmp_path: Path) -> None:
-    log = tmp_path / "sigint.mcap"
+@pytest.mark.parametrize(("signum", "reason"), [(signal.SIGINT, "operator_abort"),
+                                               (signal.SIGTERM, "signal:SIGTERM"),
+                                               (signal.SIGHUP, "signal:SIGHUP")])
+def test_a_signal_aborts_safely_and_closes_the_log(tmp_path: Path, signum: int, reason: str) -> None:
+    log = tmp_path / "signalled.mcap"
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-    proc = subprocess.Popen([sys.executable, "-m", "cell.cli", "run", "--seed", "1", "--json", "--out", str(log)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env, text=True)
+    proc = subprocess.Popen([sys.executable, "-m", "cell.cli", "run", "--seed", "1", "--realtime", "--json",
+                             "--out", str(log)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env, text=True)
+    partial = partial_path(log)
     deadline = time.monotonic() + 30
-    while not log.exists() or log.stat().st_size < 50_000:
+    while not partial.exists() or partial.stat().st_size < 50_000:  # ticking: a flush has reached the file
         assert time.monotonic() < deadline, "the run did not start"
         time.sleep(0.05)
-    proc.send_signal(signal.SIGINT)
+    proc.send_signal(signum)
     out, err = proc.communicate(timeout=60)
     assert proc.returncode == 1, err
     result = json.loads(out)
-    assert (result["outcome"], result["reason"], result["supervisor"]) == ("aborted", "operator_abort", "aborted")
+    assert (result["outcome"], result["reason"], result["supervisor"]) == ("aborted", reason, "aborted")
+    state = result["final_state"]
+    assert (state["safe"], state["uv_on"], state["stages_moving"], state["vacuum_on"]) == (True, False, [], True)
+    assert state["a_clear_of_b_mm"] >= 1.0
     assert "Traceback" not in err
     contents = read_log(log)
     assert not contents.truncated
-    assert contents.last("/run/summary")["reason"] == "operator_abort"
+    assert contents.last("/run/summary")["reason"] == reason
+    assert not partial.exists()

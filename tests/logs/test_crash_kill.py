@@ -120,9 +120,9 @@ def _mcap_indexed_count(path: Path) -> int:
 
 
 def _run_and_kill(run_args: list[str], log: Path, wait: Callable[[subprocess.Popen[bytes]], None]) -> int:
-    """Start `cell run ARGS --out log`, wait for its first tick and then for `wait(proc)`, SIGKILL it; the
-    wall time of the kill (ns)."""
-    with subprocess.Popen(_cell("run", *run_args, "--out", str(log)),
+    """Start `cell run ARGS` writing to `log` (the partial file of its --out), wait for its first tick and
+    then for `wait(proc)`, SIGKILL it; the wall time of the kill (ns)."""
+    with subprocess.Popen(_cell("run", *run_args, "--out", str(log.with_name(log.name.replace(".partial", "")))),
                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL) as proc:
         try:
             _wait_for_first_tick(log, proc)
@@ -140,7 +140,7 @@ def _run_and_kill(run_args: list[str], log: Path, wait: Callable[[subprocess.Pop
 def test_a_killed_run_recovers_every_tick_but_the_last_second(tmp_path: Path, trial: int) -> None:
     rng = random.Random(7_000 + trial)
     seed = 1 + trial
-    log, out = tmp_path / "killed.mcap", tmp_path / "recovered.mcap"
+    log, out = tmp_path / "killed.partial.mcap", tmp_path / "recovered.mcap"
     delay_s = rng.uniform(0.0, 0.8)
     kill_ns = _run_and_kill(["--seed", str(seed)], log, lambda proc: time.sleep(delay_s))
     lag_s = _recover_and_check(log, out, kill_ns)
@@ -148,7 +148,7 @@ def test_a_killed_run_recovers_every_tick_but_the_last_second(tmp_path: Path, tr
 
 
 def test_a_realtime_run_killed_just_before_a_flush_loses_at_most_a_second(tmp_path: Path) -> None:
-    log, out = tmp_path / "killed.mcap", tmp_path / "recovered.mcap"
+    log, out = tmp_path / "killed.partial.mcap", tmp_path / "recovered.mcap"
     kill_ns = _run_and_kill(["--seed", "1", "--realtime"], log, lambda proc: _wait_for_a_quiet_log(log, proc))
     lag_s = _recover_and_check(log, out, kill_ns)
     if lag_s > MAX_LAG_S:
