@@ -75,7 +75,8 @@ def test_a_stage_still_moving_after_the_timeout_is_stopped_and_reported() -> Non
     report = _stopper(fake_cell(clock, w4=w4), clock, timeout_s=5.0).stop(release_w4_z_mm=None)
     assert any("w4 still moving after 5 s" in p for p in report.problems)
     assert not report.safe
-    assert report.a_clear_of_b_mm is not None and report.a_clear_of_b_mm < 1.0
+    assert report.a_clear_of_b_mm is not None
+    assert report.a_clear_of_b_mm < 1.0
     assert clock.now_ns() == pytest.approx(5e9, abs=0.2e9)
 
 
@@ -93,7 +94,8 @@ def test_a_cell_that_cannot_tell_where_a_is_does_not_call_it_clear() -> None:
 def _assert_safe(state: dict[str, object]) -> None:
     assert state["safe"] is True, state
     assert (state["uv_on"], state["stages_moving"]) == (False, [])
-    assert isinstance(state["a_clear_of_b_mm"], float) and state["a_clear_of_b_mm"] >= 1.0 - 1e-3
+    assert isinstance(state["a_clear_of_b_mm"], float)
+    assert state["a_clear_of_b_mm"] >= 1.0 - 1e-3
 
 
 def test_a_slow_lift_is_waited_for(tmp_path: Path) -> None:
@@ -194,7 +196,8 @@ def test_a_log_another_live_run_holds_is_refused(tmp_path: Path) -> None:
         done = subprocess.run([sys.executable, "-m", "cell.cli", "run", "--out", str(out), "--json"],
                               capture_output=True, text=True, timeout=120, check=False)
         assert (done.returncode, done.stdout) == (2, "")
-        assert done.stderr.startswith("cell: error: ") and done.stderr.count("\n") == 1
+        assert done.stderr.startswith("cell: error: ")
+        assert done.stderr.count("\n") == 1
         assert "another run is writing this log" in done.stderr
     finally:
         first.abandon()
@@ -208,7 +211,8 @@ def test_a_run_killed_early_leaves_the_older_log_whole(tmp_path: Path) -> None:
                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL) as proc:
         deadline = time.monotonic() + 60
         while not partial_path(out).exists():
-            assert time.monotonic() < deadline and proc.poll() is None
+            assert time.monotonic() < deadline
+            assert proc.poll() is None
             time.sleep(0.02)
         proc.kill()
     assert out.read_bytes() == before

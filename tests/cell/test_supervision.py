@@ -14,8 +14,8 @@ from pathlib import Path
 import pytest
 
 from cell.config import CellConfig
-from cell.runner import Run, run_assembly
 from cell.run_log import partial_path
+from cell.runner import Run, run_assembly
 from logs.reader import read_log
 
 
