@@ -84,7 +84,11 @@ class RunParams(BaseModel):
     profile: Literal["optimised", "paper"] = Field(
         default="optimised", description="the assembly sequence: the paper's, or the cycle-time optimised one"
     )
-    tick_s: float = Field(default=0.1, ge=1e-3, le=1.0, description="1 ms to 1 s of run time per tick")
+    tick_s: float = Field(
+        default=0.1, ge=0.01, le=1.0,
+        description="10 ms to 1 s of run time per tick: the tree supervises (frames take 50 ms, servo periods "
+                    "about 1 s); at most 720,000 ticks in the longest run",
+    )
     max_sim_time_s: float = Field(
         default=1200.0, gt=0.0, le=MAX_RUN_TIME_S,
         description="run time limit, s: at most 7200 (an assembly takes about 300 s)",
