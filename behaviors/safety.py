@@ -13,17 +13,18 @@ from devices.protocols import CellDevices, DeviceError
 
 
 def stop_all(devices: CellDevices) -> list[str]:
-    """Stop every stage and switch the UV off; returns the problems met (never raises)."""
+    """Stop every stage and switch the UV off; returns the problems met (never raises: one device failing,
+    whatever the exception, never keeps the others from being stopped)."""
     problems = []
     for name in ("w1", "w4", "w5"):
         try:
             getattr(devices, name).stop()
-        except DeviceError as error:
-            problems.append(str(error))
+        except Exception as error:  # noqa: BLE001 - the last line of defence goes on
+            problems.append(f"{name}.stop: {type(error).__name__}: {error}"[:300])
     try:
         devices.uv.uv_off()
-    except DeviceError as error:
-        problems.append(str(error))
+    except Exception as error:  # noqa: BLE001
+        problems.append(f"uv.uv_off: {type(error).__name__}: {error}"[:300])
     return problems
 
 

@@ -17,6 +17,7 @@ from typing import Any
 
 from behaviors.context import Preparation
 from behaviors.params import ProcessParams
+from behaviors.safety import stop_all
 from devices.clock import NS_PER_S, Clock
 from devices.protocols import CellDevices
 
@@ -143,11 +144,7 @@ class SafeStop:
     def stop(self, release_w4_z_mm: float | None) -> SafeStopReport:
         """Stop all motion and the UV, lift W4 straight up (z only), wait for it, then check."""
         report = SafeStopReport()
-        problems = report.problems
-        devices = self.devices
-        for name in STAGES:
-            _call(problems, f"{name}.stop", lambda n=name: getattr(devices, n).stop())
-        _call(problems, "uv.uv_off", lambda: devices.uv.uv_off())
+        report.problems.extend(stop_all(self.devices))
         self._lift(report, release_w4_z_mm)
         self._wait(report)
         self.check(report, release_w4_z_mm)
