@@ -544,10 +544,11 @@ def _collect(futures: dict[Future[dict[str, Any]], TrialSpec], record: OnResult,
                 record(error_result(spec, error))
             else:
                 result = future.result()
-                if result.get("skipped"):  # a worker was told to stop (a signal to it): the campaign stops
-                    stop.request(str(result.get("reason") or CAMPAIGN_STOPPED))
-                else:
+                if not result.get("skipped"):
                     record(result)
+                if result.get("skipped") or interrupted_reason(result.get("reason")):
+                    # a worker was signalled (or told to stop): the campaign stops as if it had been
+                    stop.request(str(result.get("reason") or CAMPAIGN_STOPPED))
         if stop.requested:
             for future in pending:
                 future.cancel()
@@ -615,8 +616,39 @@ def _dask_worker_setup(parent_pid: int | None) -> None:
     if threading.current_thread() is threading.main_thread():
         for signum in STOP_SIGNALS:
             signal.signal(signum, _on_worker_signal)
-    if parent_pid is not None and not _set_parent_death_signal():
-        _watch_parent()
+    if parent_pid is not None:
+        _defer_dask_orphan_exit()
+        if not _set_parent_death_signal():
+            _watch_parent()
+
+
+class _OrphanExit:
+    """`os` as `distributed.process` sees it, but for `_exit`: a Dask worker process whose parent died
+    (Dask's thread reading the parent-alive pipe calls `os._exit` at once) first lets the trial in flight end
+    in its safe stop (it polls the stop reason between ticks), for at most `STOP_GRACE_S`."""
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(os, name)
+
+    @staticmethod
+    def _exit(code: int) -> None:
+        _WORKER.parent_dead = True
+        _WORKER.reason = _WORKER.reason or PARENT_DIED
+        deadline = time.monotonic() + STOP_GRACE_S
+        while _WORKER.in_trial and time.monotonic() < deadline:
+            time.sleep(0.05)
+        os._exit(code)
+
+
+def _defer_dask_orphan_exit() -> None:
+    """Where `distributed.process` looks up `os._exit` for an orphaned worker, put `_OrphanExit` (a private
+    detail of Dask's: where it differs, its immediate exit stays, and the trial in flight is cut short)."""
+    try:
+        import distributed.process as dask_process
+    except ImportError:
+        return
+    if getattr(dask_process, "os", None) is os:
+        dask_process.os = _OrphanExit()  # type: ignore[assignment]
 
 
 def _dask_worker_stop(reason: str) -> None:
@@ -660,8 +692,9 @@ def _run_dask(distributed: Any, specs: Sequence[TrialSpec], workers: int, on_res
                     result = future.result()
                 except Exception as error:  # noqa: BLE001 - a killed worker (KilledWorker) or a lost result
                     result = error_result(spec, error)
-                if result.get("skipped"):
+                if result.get("skipped") or interrupted_reason(result.get("reason")):
                     stop.request(str(result.get("reason") or CAMPAIGN_STOPPED))
+                if result.get("skipped"):
                     continue
                 results.append(result)
                 if on_result is not None:
@@ -802,6 +835,8 @@ def campaign_summary(run: CampaignRun, *, seed: int, out: Path, sweeps: Sequence
                      profile: str | None = None) -> dict[str, Any]:
     """The whole campaign: the pooled summary at the top level, one summary per sweep point in `points`."""
     summary = summarise(run.results, campaign_wall_s=run.wall_time_s, workers=run.workers)
+    if run.resumed and run.wall_time_s > 0:  # the trials run now, not those kept from before
+        summary["trials_per_wall_minute"] = 60.0 * (len(run.results) - run.resumed) / run.wall_time_s
     points = sweep_points(sweeps)
     per_point = []
     for k, overrides in enumerate(points):

@@ -412,6 +412,7 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
         StopRequest,
         campaign_summary,
         import_distributed,
+        is_complete,
         parse_sweep,
         plan_campaign,
         run_campaign,
@@ -465,19 +466,23 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
                 trial_log.close()
             run.results = sorted([*folder.done, *run.results], key=lambda r: (r["point"], r["trial"]))
             run.specs, run.resumed = list(specs), len(folder.done)
-            run.interrupted, run.stop_reason = stop.requested, stop.reason
+            # a signal after the last trial (while the summary is written) interrupts nothing
+            run.interrupted = stop.requested and (len(run.results) < len(specs)
+                                                  or not all(is_complete(r) for r in run.results))
+            run.stop_reason = stop.reason
             summary = campaign_summary(run, seed=args.seed, out=out, sweeps=sweeps, profile=config.run.profile)
             summary = write_outputs(summary, run.results, out)
+            folder.close()
+            if args.json:
+                _print_json(summary)
+            else:
+                from rich.console import Console
+
+                console = Console()
+                print_summary(summary, console)
+                console.print(f"written to {out}/summary.json, summary.md, trials.jsonl and plots/")
     finally:
         folder.close()
-    if args.json:
-        _print_json(summary)
-    else:
-        from rich.console import Console
-
-        console = Console()
-        print_summary(summary, console)
-        console.print(f"written to {out}/summary.json, summary.md, trials.jsonl and plots/")
     if run.interrupted:
         sys.stderr.write(f"cell: campaign interrupted ({stop.reason}); the summary covers the trials that finished"
                          f" ({len(run.results)} of {len(specs)}); --resume runs the others\n")
