@@ -56,14 +56,17 @@ def main() -> int:
     by_fault: dict[str, list[dict]] = {}
     for row in rows:
         by_fault.setdefault(row["fault"].split("@")[0], []).append(row)
-    lines = ["| fault | must | runs | outcomes | ended as it must | collisions | released uncured by the cell "
-             "| A lost by the fault |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    lines = ["| fault | must | runs | outcomes | ended as it must | safe state reached | collisions "
+             "| released uncured by the cell | A lost by the fault |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for name, group in by_fault.items():
-        outcomes = Counter(f"{r['outcome']}" + (f" ({r['reason']})" if r["reason"] else "") for r in group)
-        text = ", ".join(f"{n}x {o}" for o, n in outcomes.most_common(3))
+        # the reason up to its first "; " (what follows names the unsafe state, counted in its own column)
+        outcomes = Counter(f"{r['outcome']}" + (f" ({r['reason'].split('; ')[0]})" if r["reason"] else "")
+                           for r in group)
+        text = ", ".join(f"{n}x {o}" for o, n in outcomes.most_common())
         must = "succeed" if group[0]["kind"] == "recoverable" else "stop safely"
         lines.append(f"| {name} | {must} | {len(group)} | {text} | {sum(r['ok'] for r in group)}/{len(group)} | "
+                     f"{sum(bool(r.get('safe')) for r in group)}/{len(group)} | "
                      f"{sum(r['collisions'] or 0 for r in group)} | "
                      f"{sum(bool(r['released_uncured']) and not r['lost_by_fault'] for r in group)} | "
                      f"{sum(bool(r['lost_by_fault']) for r in group)} |")

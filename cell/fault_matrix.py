@@ -133,4 +133,5 @@ def summarise_row(case: FaultCase, result: RunResult, problems: list[str]) -> di
             "failed_leaf": result.failed_leaf, "collisions": truth.get("collisions"),
             "released_uncured": truth.get("released_uncured"), "lost_by_fault": truth.get("lost_by_fault"),
             "gap_um": truth.get("gap_um"),
-            "center_um": truth.get("center_um"), "ok": not problems, "problems": problems}
+            "center_um": truth.get("center_um"), "safe": result.final_state.get("safe"),
+            "unsafe": result.final_state.get("unsafe"), "ok": not problems, "problems": problems}
