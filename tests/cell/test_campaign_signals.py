@@ -6,6 +6,7 @@ The real campaigns here are short (three trials of the paper profile, two worker
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import os
 import shutil
@@ -71,8 +72,8 @@ def _final_logs(out: Path) -> list[Path]:
     return sorted(p for p in out.rglob("trial-*.mcap") if not p.name.endswith(".partial.mcap"))
 
 
-def _start(out: Path) -> subprocess.Popen[str]:
-    return subprocess.Popen([*CELL, *ARGS, "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+def _start(out: Path, *extra: str) -> subprocess.Popen[str]:
+    return subprocess.Popen([*CELL, *ARGS, "--out", str(out), *extra], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True, start_new_session=True, cwd=Path(__file__).resolve().parents[2])
 
 
@@ -170,9 +171,14 @@ def test_resume_runs_the_trials_not_complete(terminated: tuple[Path, subprocess.
     assert len(_check_logs(out)) == 3
 
 
-def test_sigkill_of_the_parent_stops_its_workers_within_5_s(tmp_path: Path) -> None:
+@pytest.mark.parametrize("engine", [
+    "local",
+    pytest.param("dask", marks=pytest.mark.skipif(importlib.util.find_spec("distributed") is None,
+                                                  reason="dask.distributed not installed")),
+])
+def test_sigkill_of_the_parent_stops_its_workers_within_5_s(engine: str, tmp_path: Path) -> None:
     out = tmp_path / "campaign"
-    proc = _start(out)
+    proc = _start(out, "--engine", engine)
     workers = _mid_trial(proc, out)
     proc.kill()
     proc.communicate(timeout=30)
