@@ -609,14 +609,16 @@ def run_dask(specs: Sequence[TrialSpec], workers: int, on_result: OnResult | Non
 
 
 def _dask_worker_setup(parent_pid: int | None) -> None:
-    """On each Dask worker (its event loop, the process's main thread): stop signals recorded as for a local
-    worker (the trial runs on another thread, where the runner installs no handler, and polls the reason);
-    with a local cluster, the parent's death stops the trial too."""
-    _WORKER.parent_pid = parent_pid
-    if threading.current_thread() is threading.main_thread():
-        for signum in STOP_SIGNALS:
-            signal.signal(signum, _on_worker_signal)
+    """On each Dask worker (its event loop), as the campaign starts: no stop left from an earlier campaign
+    (an existing cluster's workers outlive campaigns). The workers of the campaign's own local cluster
+    (`parent_pid`) also take stop signals as a local worker does (the trial runs on another thread, where
+    the runner installs no handler, and polls the reason) and stop their trial when the parent dies; an
+    existing cluster's workers keep their own signal handling."""
+    _WORKER.parent_pid, _WORKER.reason, _WORKER.parent_dead = parent_pid, None, False
     if parent_pid is not None:
+        if threading.current_thread() is threading.main_thread():
+            for signum in STOP_SIGNALS:
+                signal.signal(signum, _on_worker_signal)
         _defer_dask_orphan_exit()
         if not _set_parent_death_signal():
             _watch_parent()
