@@ -52,7 +52,8 @@ concurrent: N same-out, max(1, N // 2) of the others). Each case is "ok", "refus
 cleanly), "start-up" / "not counted" (see above), "BUG" (a check failed: the failed checks are its
 signatures) or "HANG". BUG reproducers (argv, TOML) go under --repro-dir (default /tmp/safe_stop_repro).
 Prints a table per family and writes benchmarks/results/safe_stop.json (counts, BUG signatures with one
-reproducer each, the machine, the git revision, wall times).
+reproducer each, the machine, the git revision, wall times); a run of one family replaces its section
+of the file and keeps the other families' (each section names its own revision, machine and counts).
 """
 
 from __future__ import annotations
@@ -1176,6 +1177,8 @@ def main(argv: list[str] | None = None) -> int:
                 rows, info = family_concurrent(n if n is not None else 10, args.seed, args.workers, here,
                                                args.repro_dir)
             results[family] = summarise(family, rows, time.perf_counter() - t0, info)
+            results[family]["run"] = {"cases": n, "seed": args.seed, "workers": args.workers,
+                                      "load_average_after": [round(x, 2) for x in os.getloadavg()]}
             print_tables({family: results[family]})
             shutil.rmtree(here, ignore_errors=True)
     except KeyboardInterrupt:
@@ -1191,6 +1194,16 @@ def main(argv: list[str] | None = None) -> int:
               "machine": {**machine(), "load_average_before": [round(x, 2) for x in load_before]},
               "source": source_state(), "repro_dir": str(args.repro_dir), "families": results}
     if not args.no_write and results:
+        # a run of one family replaces that family's section and keeps the others' (each says how it ran)
+        with contextlib.suppress(OSError, ValueError, KeyError, TypeError):
+            earlier = json.loads(args.results.read_text())
+            kept = {k: v for k, v in earlier["families"].items() if k not in results}
+            for summary in kept.values():
+                summary.setdefault("source", earlier.get("source"))
+                summary.setdefault("machine", earlier.get("machine"))
+            report["families"] = {**kept, **results}
+        for summary in results.values():
+            summary["source"], summary["machine"] = report["source"], report["machine"]
         args.results.parent.mkdir(exist_ok=True)
         text = json.dumps(report, indent=1, default=str)
         args.results.write_text(text + "\n")
