@@ -421,30 +421,32 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
     from cell.config import with_overrides
     from devices.sim.faults import parse_fault
 
-    try:
-        if args.trials < 1:
-            raise CampaignError(f"--trials must be at least 1, got {args.trials}")
-        if args.workers is not None and args.workers < 1:
-            raise CampaignError(f"--workers must be at least 1, got {args.workers}")
-        faults = [spec for spec in args.fault if parse_fault(spec)]
-        sweeps = [parse_sweep(text) for text in args.sweep]
-        config = load_config(args.config)
-        if args.profile is not None:
-            config = with_overrides(config, {"run.profile": args.profile})
-        out = Path(args.out) if args.out else Path("runs") / f"campaign-{args.seed}"
-        specs = plan_campaign(config, args.seed, args.trials, out, sweeps=sweeps, faults=faults)
-        if args.engine == "dask":
-            import_distributed()
-        record = plan_record(seed=args.seed, trials=args.trials, sweeps=sweeps, faults=faults,
-                             profile=config.run.profile, config=config.model_dump(mode="json"))
-        folder = open_folder(out, record, specs, resume=args.resume, force=args.force)
-    except ConfigError:
-        raise
-    except (CampaignError, ValueError) as error:  # a bad fault spec is a ValueError
-        raise UsageError(str(error)) from None
-    stop = StopRequest()  # SIGINT, SIGTERM, SIGHUP: the trials in flight end in their safe stop, then the summary
-    try:
-        with stop.installed():
+    # SIGINT, SIGTERM, SIGHUP from here on: no trial starts, those in flight end in their safe stop, then the
+    # summary (interrupted) and exit 1
+    stop = StopRequest()
+    with stop.installed():
+        try:
+            if args.trials < 1:
+                raise CampaignError(f"--trials must be at least 1, got {args.trials}")
+            if args.workers is not None and args.workers < 1:
+                raise CampaignError(f"--workers must be at least 1, got {args.workers}")
+            faults = [spec for spec in args.fault if parse_fault(spec)]
+            sweeps = [parse_sweep(text) for text in args.sweep]
+            config = load_config(args.config)
+            if args.profile is not None:
+                config = with_overrides(config, {"run.profile": args.profile})
+            out = Path(args.out) if args.out else Path("runs") / f"campaign-{args.seed}"
+            specs = plan_campaign(config, args.seed, args.trials, out, sweeps=sweeps, faults=faults)
+            if args.engine == "dask":
+                import_distributed()
+            record = plan_record(seed=args.seed, trials=args.trials, sweeps=sweeps, faults=faults,
+                                 profile=config.run.profile, config=config.model_dump(mode="json"))
+            folder = open_folder(out, record, specs, resume=args.resume, force=args.force)
+        except ConfigError:
+            raise
+        except (CampaignError, ValueError) as error:  # a bad fault spec is a ValueError
+            raise UsageError(str(error)) from None
+        try:
             done = {(r["point"], r["trial"]) for r in folder.done}
             todo = [spec for spec in specs if (spec.point, spec.trial) not in done]
             trial_log = TrialLog(out / "trials.jsonl")
@@ -481,13 +483,13 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
                 console = Console()
                 print_summary(summary, console)
                 console.print(f"written to {out}/summary.json, summary.md, trials.jsonl and plots/")
-    finally:
-        folder.close()
-    if run.interrupted:
-        sys.stderr.write(f"cell: campaign interrupted ({stop.reason}); the summary covers the trials that finished"
-                         f" ({len(run.results)} of {len(specs)}); --resume runs the others\n")
-        return EXIT_FAILED
-    return EXIT_OK
+        finally:
+            folder.close()
+        if run.interrupted:
+            sys.stderr.write(f"cell: campaign interrupted ({stop.reason}); the summary covers the trials that finished"
+                             f" ({len(run.results)} of {len(specs)}); --resume runs the others\n")
+            return EXIT_FAILED
+        return EXIT_OK
 
 
 def build_parser() -> argparse.ArgumentParser:
