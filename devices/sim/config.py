@@ -8,6 +8,7 @@ axis's own unit: mm for x, y, z and deg for theta_*.
 
 from __future__ import annotations
 
+import math
 from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
@@ -44,8 +45,21 @@ StainDiameterUm = Annotated[float, Field(ge=0.0, le=1000.0)]
 
 MIN_IMAGE_PX, MAX_IMAGE_PX = 16, 8192
 ImagePx = Annotated[int, Field(ge=MIN_IMAGE_PX, le=MAX_IMAGE_PX)]
-"""One dimension of a camera image, px: from 16 (the smallest the perception works on) to 8192 (a frame of
-8192 x 8192 is 64 Mpx; the default is 1024 x 1280)."""
+"""One dimension of a camera image, px: from 16 (the smallest the perception works on) to 8192."""
+
+MAX_PIVOT_DISTANCE_MM = 10.0
+"""How far W5's rotation centre may lie from B's nominal floor centre."""
+
+MAX_FRAME_PX = 4 * 1024 * 1280
+"""The most pixels a simulated frame may have: 4x the default 1.3 Mpx (a 5 Mpx machine-vision camera).
+Every frame is rendered and searched whole, so a larger one only makes each exposure seconds slower."""
+
+
+def _check_frame_size(shape: tuple[int, int], what: str) -> None:
+    rows, cols = shape
+    if rows * cols > MAX_FRAME_PX:
+        raise ValueError(f"{what}.shape {rows} x {cols} is {rows * cols / 1e6:.1f} Mpx; at most "
+                         f"{MAX_FRAME_PX / 1e6:.1f} Mpx (4x the default 1024 x 1280) is simulated")
 
 
 def _ordered_pair(lo: float, hi: float, what: str) -> None:
@@ -412,6 +426,8 @@ class SimConfig(BaseModel):
 
     @model_validator(mode="after")
     def _check_starts_within_limits(self) -> SimConfig:
+        for name in ("c1", "c2", "c3"):
+            _check_frame_size(getattr(self, name).shape, name)
         w4 = self.w4.axes()
         for axis, value in zip("xyz", self.machine.w4_start_mm, strict=True):
             if not w4[axis].min <= value <= w4[axis].max:
@@ -423,4 +439,48 @@ class SimConfig(BaseModel):
             if not w1[axis].min <= value <= w1[axis].max:
                 raise ValueError(f"placement.a_nominal_lower_center_mm: W1 must start over A, but {axis} = "
                                  f"{value} is outside W1's soft limits [{w1[axis].min}, {w1[axis].max}]")
+        b = self.placement.b_nominal_floor_center_mm
+        for axis, value in (("x", b[0]), ("y", b[1]), ("z", b[2] + self.parts.b_counterbore_depth_mm)):
+            if not w1[axis].min <= value <= w1[axis].max:
+                raise ValueError(f"placement.b_nominal_floor_center_mm: the top view on W1 must reach B, but "
+                                 f"{axis} = {value} is outside W1's soft limits [{w1[axis].min}, {w1[axis].max}]")
+        self._check_a_starts_above_b()
+        self._check_w4_reaches_b()
+        self._check_pivot_under_b()
         return self
+
+    def _check_a_starts_above_b(self) -> None:
+        """Whatever a seed draws, A's lowest point starts above B's highest: a trial never begins in contact."""
+        place, parts = self.placement, self.parts
+        a_lowest = (place.a_nominal_lower_center_mm[2] - place.a_offset_max_mm
+                    - parts.a_outer_radius_mm * math.sin(math.radians(place.a_tilt_max_deg)))
+        b_highest = (place.b_nominal_floor_center_mm[2] + place.b_offset_z_max_mm + parts.b_counterbore_depth_mm
+                     + parts.b_outer_radius_mm * math.sin(math.radians(place.b_tilt_max_deg)))
+        if not a_lowest > b_highest:
+            raise ValueError(
+                f"placement: A may start at z {a_lowest:.3f} mm (its nominal z less a_offset_max_mm and its tilt), "
+                f"not above B's highest point {b_highest:.3f} mm (floor, offset, counterbore depth, tilt): "
+                "a trial could begin with A in contact with B")
+
+    def _check_pivot_under_b(self) -> None:
+        """W5 turns B about a centre near B (a goniometer's, under the part): within MAX_PIVOT_DISTANCE_MM of
+        B's nominal floor centre. Far off, each degree would swing B by millimetres, out of every view."""
+        pivot, b = self.machine.w5_pivot_mm, self.placement.b_nominal_floor_center_mm
+        distance = math.dist(pivot, b)
+        if distance > MAX_PIVOT_DISTANCE_MM:
+            raise ValueError(f"machine.w5_pivot_mm: {distance:.1f} mm from B's nominal floor centre; at most "
+                             f"{MAX_PIVOT_DISTANCE_MM:g} mm (W5 turns B about a centre under it)")
+
+    def _check_w4_reaches_b(self) -> None:
+        """W4 must be able to carry A from its start to B's floor within its soft limits (a_offset_max and
+        b_offset_xy_max either way)."""
+        place, w4 = self.placement, self.w4.axes()
+        slack = (place.a_offset_max_mm + place.b_offset_xy_max_mm, place.a_offset_max_mm + place.b_offset_xy_max_mm,
+                 place.a_offset_max_mm + place.b_offset_z_max_mm)
+        for i, axis in enumerate("xyz"):
+            travel = place.b_nominal_floor_center_mm[i] - place.a_nominal_lower_center_mm[i]
+            target = self.machine.w4_start_mm[i] + travel
+            lo, hi = target - slack[i], target + slack[i]
+            if not (w4[axis].min <= lo and hi <= w4[axis].max):
+                raise ValueError(f"placement: W4 must carry A from its start to B, to {axis} = {lo:.3f}..{hi:.3f} mm, "
+                                 f"outside W4's soft limits [{w4[axis].min}, {w4[axis].max}]")

@@ -98,7 +98,7 @@ def test_a_camera_shape_out_of_bounds_is_a_config_error_naming_the_key(
     assert f"sim.{camera}.{bad}" in str(caught.value)
 
 
-@pytest.mark.parametrize("shape", [(16, 16), (8192, 8192), (1024, 1280), (2048, 2448)])
+@pytest.mark.parametrize("shape", [(16, 16), (16, 8192), (1024, 1280), (2048, 2448), (2048, 2560)])
 def test_camera_shapes_within_bounds_load(tmp_path: Path, shape: tuple[int, int]) -> None:
     path = tmp_path / "shape.toml"
     path.write_text(f"[sim.c1]\nshape = [{shape[0]}, {shape[1]}]\n[sim.c3]\nshape = [{shape[0]}, {shape[1]}]\n")
@@ -112,3 +112,11 @@ def test_cell_run_with_a_huge_camera_refuses_before_writing_anything(
 ) -> None:
     err = _refused_before_writing(tmp_path / "huge.toml", SHORT_RUN + "[sim.c1]\nshape = [100000, 100000]\n", capsys)
     assert "sim.c1.shape.0" in err
+
+
+@pytest.mark.parametrize("shape", [(8192, 8192), (2048, 2561), (8191, 1280)])
+def test_a_frame_of_more_than_four_times_the_default_pixels_is_refused(tmp_path: Path, shape: tuple[int, int]) -> None:
+    path = tmp_path / "shape.toml"
+    path.write_text(f"[sim.c3]\nshape = [{shape[0]}, {shape[1]}]\n")
+    with pytest.raises(ConfigError, match=r"c3.shape .* Mpx; at most 5.2 Mpx"):
+        load_config(path)

@@ -486,3 +486,16 @@ def test_each_value_at_each_of_its_bounds_validates_or_is_a_config_error() -> No
             accepted += 1
             _assert_the_sims_arithmetic_is_finite(config)
     assert accepted > refused
+
+
+@pytest.mark.parametrize(("table", "match"), [
+    # the seeds may draw A 2 mm lower than nominal: a trial could start with A in B (a collision at tick 1)
+    ({"placement": {"a_offset_max_mm": 2.0}}, "a trial could begin with A in contact with B"),
+    ({"placement": {"b_nominal_floor_center_mm": [0.0, 0.0, 1000.0]}}, "the top view on W1 must reach B"),
+    ({"placement": {"b_nominal_floor_center_mm": [0.0, 0.0, 0.0]}, "w4": {"x": {"min": 8.0, "max": 25.0}}},
+     "W4 must carry A from its start to B"),
+    ({"machine": {"w5_pivot_mm": [0.0, -1000.0, -0.5]}}, "W5 turns B about a centre under it"),
+])
+def test_a_sim_placement_the_machine_cannot_work_with_is_refused(table: dict[str, Any], match: str) -> None:
+    with pytest.raises(ValueError, match=match):
+        SimConfig.model_validate(table)
