@@ -467,10 +467,11 @@ def run_local(specs: Sequence[TrialSpec], workers: int, on_result: OnResult | No
     shared = context.RawValue("i", 0)
     with _pool(max(1, min(workers, len(specs))), context, shared) as pool:
         futures: dict[Future[dict[str, Any]], TrialSpec] = {}
-        for spec in specs:
+        for i, spec in enumerate(specs):
             if stop.requested:
                 break
-            futures[pool.submit(_in_worker, trial_fn, spec)] = spec
+            with _sigint_ignored_by_new_workers() if i < workers else contextlib.nullcontext():
+                futures[pool.submit(_in_worker, trial_fn, spec)] = spec  # the first ones start the workers
         _collect(futures, record, broken, stop, _Workers(pool, shared))
     for spec in sorted(broken, key=lambda s: (s.point, s.trial)):
         if stop.requested:
@@ -479,13 +480,30 @@ def run_local(specs: Sequence[TrialSpec], workers: int, on_result: OnResult | No
                 record(recovered)
             continue
         with _pool(1, context, shared) as alone:
-            lone = {alone.submit(_in_worker, trial_fn, spec): spec}
+            with _sigint_ignored_by_new_workers():
+                lone = {alone.submit(_in_worker, trial_fn, spec): spec}
             again: list[TrialSpec] = []
             _collect(lone, record, again, stop, _Workers(alone, shared))
             for spec_again in again:
                 if not stop.requested:
                     record(error_result(spec_again, RuntimeError("the worker process running this trial died")))
     return results
+
+
+@contextlib.contextmanager
+def _sigint_ignored_by_new_workers() -> Any:
+    """While worker processes start: SIGINT ignored here for the few milliseconds of the spawn, so that a
+    worker starts with it ignored (a disposition kept across exec) until its initializer installs the handler:
+    the terminal's Ctrl-C while a worker imports would otherwise be a KeyboardInterrupt traceback there and a
+    broken pool."""
+    if threading.current_thread() is not threading.main_thread() or not hasattr(signal, "SIGINT"):
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 def _pool(workers: int, context: Any, shared: Any) -> ProcessPoolExecutor:
