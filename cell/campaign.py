@@ -52,6 +52,7 @@ from typing import Any
 import numpy as np
 
 from cell.config import CellConfig, ConfigError, config_from_dict, with_overrides
+from cell.stop_signals import reason_for, take_pending
 
 ERRORS = ("center_um", "depth_um", "attitude_deg")
 PAPER_BOUNDS = {"center_um": 3.0, "depth_um": 2.0, "attitude_deg": 0.3}  # the paper's results, the bar
@@ -247,16 +248,6 @@ def run_trial(spec: TrialSpec) -> dict[str, Any]:
 # --- stopping ----------------------------------------------------------------------------------
 
 
-def signal_reason(signum: int) -> str:
-    """A run's abort reason for a signal (as `cell.runner` names it): Ctrl-C is the operator's abort."""
-    if signum == getattr(signal, "SIGINT", None):
-        return "operator_abort"
-    try:
-        return f"signal:{signal.Signals(signum).name}"
-    except ValueError:
-        return f"signal:{signum}"
-
-
 def interrupted_reason(reason: str | None) -> bool:
     """Whether a trial's reason says it was stopped from outside (a signal, its campaign) before its end."""
     return bool(reason) and (reason == "operator_abort" or reason == CAMPAIGN_STOPPED
@@ -288,7 +279,7 @@ class _WorkerState:
             return self.reason
         code = int(self.shared.value) if self.shared is not None else 0
         if code:
-            return _STOP_CODES[code] if code in _STOP_CODES else signal_reason(code)
+            return _STOP_CODES[code] if code in _STOP_CODES else reason_for(code)
         return None
 
     def check_parent(self) -> bool:
@@ -305,7 +296,7 @@ _WORKER = _WorkerState()
 def _on_worker_signal(signum: int, frame: Any) -> None:
     """A stop signal between trials (the runner has its own handlers while a run executes): no trial starts
     after it; an orphan exits at once, otherwise the process waits for the pool's shutdown."""
-    _WORKER.reason = _WORKER.reason or signal_reason(signum)
+    _WORKER.reason = _WORKER.reason or reason_for(signum)
     if _WORKER.check_parent() and not _WORKER.in_trial:
         os._exit(0)
 
@@ -408,7 +399,7 @@ class StopRequest:
         return self.since is not None and time.monotonic() - self.since > STOP_GRACE_S
 
     def _handler(self, signum: int, frame: Any) -> None:
-        self.request(signal_reason(signum), signum)
+        self.request(reason_for(signum), signum)
 
     def installed(self) -> Any:
         @contextlib.contextmanager
@@ -418,6 +409,9 @@ class StopRequest:
                 if threading.current_thread() is threading.main_thread():
                     for signum in STOP_SIGNALS:
                         previous[signum] = signal.signal(signum, self._handler)
+                    early = take_pending()  # a signal while the command was starting
+                    if early is not None:
+                        self.request(reason_for(early), early)
                 yield self
             finally:
                 for signum, old in previous.items():

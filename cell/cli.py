@@ -14,7 +14,7 @@ import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, NoReturn
 
 from cell.errors import ConfigError
 
@@ -492,8 +492,18 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
         return EXIT_OK
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse, but a usage error is one `cell: error:` line (naming the command) and exit 2, like every
+    other bad input; `--help` still prints the usage."""
+
+    def error(self, message: str) -> NoReturn:
+        command = self.prog.removeprefix("cell").strip()
+        where = f"{command}: " if command else ""
+        self.exit(EXIT_USAGE, f"cell: error: {where}{_one_line(message)} (see '{self.prog} --help')\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="cell", description="microcell: micro-assembly cell controller")
+    parser = _Parser(prog="cell", description="microcell: micro-assembly cell controller")
     parser.add_argument("-v", "--verbose", action="store_true", help="log progress to stderr")
     sub = parser.add_subparsers(dest="command", required=True)
 
@@ -580,6 +590,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    if argv is None:  # the program itself (not a caller's in-process call): keep a signal that comes early
+        from cell.stop_signals import catch_early
+
+        catch_early()
     for stream in (sys.stdout, sys.stderr):
         # A path or a log's string the terminal's encoding cannot show (PYTHONIOENCODING=ascii, a C locale)
         # is printed escaped (\xe9) instead of raising UnicodeEncodeError half-way through the output.
@@ -592,6 +606,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         args = parser.parse_args(argv)
     except SystemExit as exit_:
         return EXIT_USAGE if exit_.code not in (0, None) else EXIT_OK
+    if argv is None and args.command not in ("run", "campaign"):  # nothing there to stop safely
+        from cell.stop_signals import release_early
+
+        release_early()
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
                         format="%(levelname)s %(name)s: %(message)s")
     try:

@@ -273,10 +273,9 @@ def test_a_cli_number_out_of_range_exits_2_with_one_error_line(
     assert main(argv) == 2
     err = capsys.readouterr().err
     assert "Traceback" not in err
-    errors = [line for line in err.splitlines() if ": error: " in line]
-    assert len(errors) == 1
-    assert errors[0].startswith(f"cell {argv[0]}: error: argument {option}")
-    assert len(errors[0]) < 300
+    assert err.count("\n") == 1  # one line, no usage block
+    assert err.startswith(f"cell: error: {argv[0]}: argument {option}")
+    assert len(err) < 300
     assert list(tmp_path.iterdir()) == []
 
 
