@@ -222,3 +222,19 @@ def test_a_run_killed_early_leaves_the_older_log_whole(tmp_path: Path) -> None:
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
     finally:
         os.close(fd)
+
+
+def test_a_signal_while_the_program_starts_is_answered_by_the_safe_stop(tmp_path: Path) -> None:
+    import signal
+
+    out = tmp_path / "early.mcap"
+    proc = subprocess.Popen([sys.executable, "-m", "cell.cli", "run", "--realtime", "--json", "--out", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(0.4)  # importing the simulator and building the cell: before the run's own handlers
+    proc.send_signal(signal.SIGTERM)
+    stdout, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 1, stderr
+    result = json.loads(stdout)
+    assert (result["outcome"], result["reason"]) == ("aborted", "signal:SIGTERM")
+    _assert_safe(result["final_state"])
+    assert read_log(out).last("/run/summary")["reason"] == "signal:SIGTERM"
