@@ -1012,7 +1012,7 @@ def run_cli(argv: list[str]) -> CliResult:
                 code = main(argv)
             except SystemExit as exit_:
                 code = exit_.code if isinstance(exit_.code, int) else (0 if exit_.code is None else 2)
-            except Exception as error:  # the bug this looks for
+            except BaseException as error:  # noqa: BLE001 - the bug this looks for (KeyboardInterrupt too)
                 exception = traceback.format_exc()
                 exc = error
     finally:

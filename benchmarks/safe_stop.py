@@ -61,9 +61,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import hashlib
-import io
 import json
-import logging
 import multiprocessing
 import os
 import platform
@@ -89,6 +87,7 @@ from typing import Any
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from benchmarks.fuzz import run_cli  # noqa: E402
 from benchmarks.safe_stop_cases import ValuesCase, levers, values_case  # noqa: E402
 from benchmarks.source_state import source_state  # noqa: E402
 
@@ -700,43 +699,6 @@ def family_signals(n_term: int, n_int: int, n_campaign: int, seed: int, workers:
 # ================================================================================================
 
 
-class _CurrentStderr(logging.StreamHandler):  # type: ignore[type-arg,unused-ignore]
-    """A log handler writing to whatever sys.stderr is now (the case's captured stderr)."""
-
-    @property  # type: ignore[override,unused-ignore]
-    def stream(self) -> Any:
-        return sys.stderr
-
-    @stream.setter
-    def stream(self, value: Any) -> None:
-        pass
-
-
-def run_cli(argv: list[str]) -> tuple[int | None, str, str, BaseException | None, str]:
-    """`cell.cli.main(argv)` here: (exit code, stdout, stderr, exception out of main, its traceback)."""
-    from cell.cli import main
-
-    root = logging.getLogger()
-    handler = _CurrentStderr()
-    handler.setFormatter(logging.Formatter("%(levelname)s %(name)s: %(message)s"))
-    root.addHandler(handler)
-    out, err = io.StringIO(), io.StringIO()
-    code: int | None = None
-    exc: BaseException | None = None
-    text = ""
-    try:
-        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-            try:
-                code = main(argv)
-            except SystemExit as exit_:
-                code = exit_.code if isinstance(exit_.code, int) else (0 if exit_.code is None else 2)
-            except BaseException as error:  # noqa: BLE001 - the bug this looks for (KeyboardInterrupt too)
-                exc, text = error, traceback.format_exc()
-    finally:
-        root.removeHandler(handler)
-    return code, out.getvalue(), err.getvalue(), exc, text
-
-
 def check_values_case(case: ValuesCase, folder: Path) -> dict[str, Any]:
     """One case in this worker: the verdict as a plain dict (kind, problems)."""
     for item in folder.iterdir():
@@ -748,7 +710,8 @@ def check_values_case(case: ValuesCase, folder: Path) -> dict[str, Any]:
     config.write_text(case.toml)
     argv = ["run", "--config", str(config), "--json", "--out", str(folder / "run.mcap"), *case.cli]
     started = time.perf_counter()
-    code, stdout, stderr, exc, text = run_cli(argv)
+    cli = run_cli(argv)
+    code, stdout, stderr, exc, text = cli.code, cli.stdout, cli.stderr, cli.exc, cli.exception or ""
     seconds = time.perf_counter() - started
     problems: list[Problem] = []
     kind = "ok"

@@ -22,6 +22,8 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from benchmarks.fuzz import toml_value  # noqa: E402 - one TOML writer for both fuzzers
+
 HUGE = (1e15, 1e100, 1e300, sys.float_info.max)
 TINY = (5e-324, 1e-300, 1e-12, 1e-6)
 MAX_TOML_INT = 2**63 - 1
@@ -218,25 +220,6 @@ def extreme_value(rng: random.Random, lever: Lever) -> Any:
 # ------------------------------------------------------------------------------------------------
 # TOML text (tables of scalars and arrays: all a case needs)
 # ------------------------------------------------------------------------------------------------
-
-
-def toml_value(value: Any) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, int):
-        return str(value)
-    if isinstance(value, float):
-        if math.isnan(value):
-            return "nan"
-        if math.isinf(value):
-            return "inf" if value > 0 else "-inf"
-        text = repr(value)
-        return text if any(c in text for c in ".en") else text + ".0"
-    if isinstance(value, str):
-        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
-    if isinstance(value, (list, tuple)):
-        return "[" + ", ".join(toml_value(v) for v in value) + "]"
-    raise TypeError(f"no TOML for {type(value).__name__}")
 
 
 def toml_dumps(values: dict[str, Any]) -> str:
