@@ -133,14 +133,14 @@ def _cmd_run(args: argparse.Namespace) -> int:
         faults = [spec for spec in args.fault if parse_fault(spec)]
     except ValueError as error:
         raise UsageError(str(error)) from None
-    out = Path(args.out) if args.out else Path("runs") / f"run-seed{args.seed}.mcap"
+    out = Path(args.out) if args.out is not None else Path("runs") / f"run-seed{args.seed}.mcap"
+    _check_output(str(out), "--out" if args.out is not None else "the log", inputs=[args.config])
     text = Path(args.config).read_text(encoding="utf-8") if args.config else ""
     try:
         run = Run(config, args.seed, out, faults=faults, realtime=args.realtime, config_text=text,
                   pauses=args.pause_at)
     except CalibrationError as error:
         raise UsageError(str(error)) from None
-    _check_writable(out, "--out" if args.out else "the log")
     # Ctrl-C, SIGTERM and SIGHUP are an operator abort: Run.execute() answers them with the safe stop.
     result = run.execute()
     if args.json:
@@ -150,39 +150,6 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
         print_run(result)
     return EXIT_OK if result.outcome == "success" else EXIT_FAILED
-
-
-def _check_writable(out: Path, what: str) -> None:
-    """UsageError, before anything runs, unless a log can be written at `out` (nothing is left there)."""
-    shown = _shown_path(out)
-    created: list[Path] = []
-    try:
-        if out.is_dir():
-            raise UsageError(f"{what} {shown}: is a directory; expected the path of the .mcap file to write")
-        if out.exists() and not out.is_file():  # a FIFO or a device: opening it could block forever
-            raise UsageError(f"{what} {shown}: is not a regular file; expected the path of the .mcap file to write")
-        existing = out.parent
-        while not existing.exists() and existing != existing.parent:
-            existing = existing.parent
-        if existing.exists() and not existing.is_dir():
-            raise UsageError(f"{what} {shown}: {_shown_path(existing)} is not a directory")
-        for folder in reversed([out.parent, *out.parent.parents]):
-            if not folder.exists():
-                folder.mkdir()
-                created.append(folder)
-        if out.exists():
-            if not os.access(out, os.W_OK) or not os.access(out.parent, os.W_OK):
-                raise PermissionError(13, "Permission denied")  # replaced by a rename when the run ends
-        else:
-            with open(out, "xb"):
-                pass
-            out.unlink()
-    except (OSError, ValueError) as error:  # ValueError: a NUL in the path
-        for folder in reversed(created):
-            with contextlib.suppress(OSError):
-                folder.rmdir()
-        why = error.strerror if isinstance(error, OSError) and error.strerror else str(error)
-        raise UsageError(f"{what} {shown}: cannot write the log there: {why}") from None
 
 
 def _shown_path(path: Path) -> str:
@@ -249,7 +216,6 @@ def _check_output(path: str, what: str, *, folder: bool = False, inputs: Sequenc
     empty, none of `inputs` (by any path, a symlink or a hard link too), and a file (with `folder`, a
     folder) that can be written there. Nothing is left behind: the folders made to try are removed."""
     import errno
-    import os
     import tempfile
 
     from logs.recover import same_file

@@ -69,7 +69,7 @@ def test_out_where_the_path_cannot_exist_is_a_usage_error(tmp_path: Path, capsys
     target = tmp_path / ("n" * 300) / "run.mcap"  # a name over the file system's limit
     code, out, err = _cell(["run", "--out", str(target)], capsys)
     assert (code, out) == (2, "")
-    _one_error_line(err, "cannot write the log there")
+    _one_error_line(err, "cannot write the file there")
     assert list(tmp_path.iterdir()) == []
 
 
