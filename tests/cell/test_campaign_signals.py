@@ -112,6 +112,7 @@ def _check_logs(out: Path) -> dict[str, dict[str, Any]]:
             assert summary["outcome"] == "aborted", summary
             assert summary["final_state"]["stages_moving"] == [], summary
             assert not summary["final_state"]["uv_on"], summary
+            assert summary["final_state"]["safe"] is True, summary
         summaries[path.name] = summary
     return summaries
 
@@ -144,6 +145,22 @@ def test_sigterm_mid_trial_ends_every_trial_in_its_safe_stop(
     assert {Path(r["log"]).name for r in results} == set(logs)  # each trial that ran: its result and its log
     assert json.loads((out / "summary.json").read_text())["interrupted"] is True
     assert outlived < 5.0
+
+
+def test_ctrl_c_to_the_whole_group_ends_every_trial_in_its_safe_stop(tmp_path: Path) -> None:
+    out = tmp_path / "campaign"
+    proc = _start(out)
+    workers = _mid_trial(proc, out)
+    os.killpg(proc.pid, signal.SIGINT)  # what a terminal's Ctrl-C does: the parent and every worker get it
+    stdout, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 1, stderr
+    assert "Traceback" not in stderr
+    assert "KeyboardInterrupt" not in stderr
+    assert json.loads(stdout)["interrupted"] is True
+    logs = _check_logs(out)
+    assert any(s["reason"] == "operator_abort" for s in logs.values()), logs
+    assert not any("KeyboardInterrupt" in s["reason"] for s in logs.values()), logs
+    _gone_within(workers, 5.0)
 
 
 def test_resume_runs_the_trials_not_complete(terminated: tuple[Path, subprocess.CompletedProcess[str], float],

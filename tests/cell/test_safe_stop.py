@@ -238,3 +238,14 @@ def test_a_signal_while_the_program_starts_is_answered_by_the_safe_stop(tmp_path
     assert (result["outcome"], result["reason"]) == ("aborted", "signal:SIGTERM")
     _assert_safe(result["final_state"])
     assert read_log(out).last("/run/summary")["reason"] == "signal:SIGTERM"
+
+
+@pytest.mark.skipif(not hasattr(os, "mkfifo"), reason="no FIFOs")
+def test_out_a_fifo_nobody_reads_is_refused_without_hanging(tmp_path: Path) -> None:
+    fifo = tmp_path / "run.mcap"
+    os.mkfifo(fifo)
+    done = subprocess.run([sys.executable, "-m", "cell.cli", "run", "--out", str(fifo)],
+                          capture_output=True, text=True, timeout=60, check=False)
+    assert (done.returncode, done.stdout) == (2, "")
+    assert done.stderr.startswith("cell: error: --out ")
+    assert "FIFO" in done.stderr
