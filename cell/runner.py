@@ -20,6 +20,7 @@ from behaviors.context import CellContext, FailureRecord, Preparation
 from behaviors.leaf import CellLeaf
 from cell.calibration_store import load_calibration
 from cell.config import CellConfig, ConfigError
+from cell.inspection import inspect_part
 from cell.preparation import preparation_of
 from cell.run_log import RunLog
 from cell.safe_stop import CellKnowledge, SafeStop, SafeStopReport
@@ -311,7 +312,8 @@ class Run:
         report = self._check_safe_state()
         outcome, reason = stop.outcome, stop.reason
         if outcome == "success":
-            outcome, reason = self._inspect()
+            outcome, reason = inspect_part(py_trees.blackboard.Blackboard.storage.get("/measured"),
+                                           self.config.process)
         elif not report.safe:
             outcome, reason = "failed", f"{reason}; unsafe: {'; '.join(report.unsafe)}"
         self._end_supervision(supervisor, outcome, reason, stop.failed_leaf)
@@ -450,31 +452,6 @@ class Run:
 
     def _emit_safe(self, topic: str, payload: dict[str, Any]) -> None:
         self._guarded(lambda: self._emit(topic, payload))
-
-    def _inspect(self) -> tuple[str, str]:
-        """The cell's own final inspection: success only if the part is assembled within the configured
-        tolerances (and the measured gap inside the glue's bonding range); else `rejected`."""
-        process = self.config.process
-        measured = py_trees.blackboard.Blackboard.storage.get("/measured", {})
-        if not isinstance(measured, dict):
-            return "rejected", "rejected: no final inspection"
-        problems = []
-        for key, bound in (("center_um", process.accept_center_um), ("depth_um", process.accept_depth_um),
-                           ("attitude_deg", process.accept_attitude_deg)):
-            value = measured.get(key)
-            if not isinstance(value, float | int) or not math.isfinite(value):
-                problems.append(f"{key} not measured")
-            elif abs(value) > bound:
-                problems.append(f"{key} {value:.3f} beyond {bound:g}")
-        depth = measured.get("depth_um")
-        if isinstance(depth, float | int) and math.isfinite(depth):
-            gap_um = process.glue_gap_um + depth
-            if not process.glue_bond_gap_min_um <= gap_um <= process.glue_bond_gap_max_um:
-                problems.append(f"gap {gap_um:.1f} um outside the glue's bonding range "
-                                f"[{process.glue_bond_gap_min_um:g}, {process.glue_bond_gap_max_um:g}] um")
-        if problems:
-            return "rejected", "rejected: " + "; ".join(problems)
-        return "success", ""
 
     def _end_supervision(self, supervisor: Supervisor, outcome: str, reason: str, leaf: str | None) -> None:
         """The supervisor's last transition, from wherever it is (never raising: the run is already over)."""
