@@ -12,7 +12,8 @@ problems, mcap's reader finds a summary with statistics whose message count is t
 it iterates, and the log holds a `/run/summary` message (checked in a subprocess, with a time limit).
 
 disk (default 50 + 10): `prlimit --fsize=N cell run --seed K --json --out DIR/run.mcap`, N uniform between
-    50 KB and 95 % of a full log (measured first by one normal run); and, if `mount -t tmpfs` works here
+    50 KB and 80 % of a full log (measured first by one normal run; logs of other seeds are up to ~15 %
+    smaller, and a limit above a run's whole log fills nothing); and, if `mount -t tmpfs` works here
     (root), `--out` on a tmpfs of a random size in the same range (a tenth as many cases). Expected: exit
     1, one JSON result on stdout, outcome "aborted" or "failed" with a reason starting "fault:log", no
     "Traceback" on stderr, the safe state. A run whose log stayed under the limit (it ended first) is
@@ -99,6 +100,7 @@ SURVIVE_S = 5.0  # campaign processes may outlive their parent by this much
 SIGNAL_WINDOW_S = (0.5, 60.0)
 EARLY_WINDOW_S = (0.0, 0.5)
 MIN_FSIZE = 50_000
+FILL_SHARE = 0.8  # the largest file-size limit, as a share of a full log
 WORKER_MEMORY = 3 << 30
 HELD_WORDS = re.compile(r"lock|held|in use|another run|busy", re.IGNORECASE)
 DEFAULT_TOLERANCES = {"accept_center_um": 3.0, "accept_depth_um": 2.0, "accept_attitude_deg": 0.3}
@@ -440,7 +442,7 @@ def check_disk_result(row: Row, done: Done, limit: int, log: Path) -> None:
 def disk_case(index: int, rng: random.Random, folder: Path, full_size: int, tmpfs: bool,
               repro_dir: Path) -> Row:
     seed = rng.randint(1, 1000)
-    limit = rng.randint(MIN_FSIZE, max(MIN_FSIZE + 1, int(0.95 * full_size)))
+    limit = rng.randint(MIN_FSIZE, max(MIN_FSIZE + 1, int(FILL_SHARE * full_size)))
     case_dir = folder / f"disk-{'tmpfs' if tmpfs else 'fsize'}-{index}"
     case_dir.mkdir()
     row = Row("disk", "tmpfs" if tmpfs else "fsize", index)
@@ -481,7 +483,7 @@ def family_disk(n: int, seed: int, workers: int, folder: Path,
     full_size, full_s = full_log_size(folder)
     n_tmpfs = max(1, n // 5) if tmpfs_works(folder) else 0
     info = {"full_log_bytes": full_size, "full_run_s": round(full_s, 2),
-            "fsize_range": [MIN_FSIZE, int(0.95 * full_size)], "tmpfs": n_tmpfs > 0}
+            "fsize_range": [MIN_FSIZE, int(FILL_SHARE * full_size)], "tmpfs": n_tmpfs > 0}
     print(f"disk: a full log is {full_size} B ({full_s:.1f} s); {n} prlimit --fsize cases"
           f"{f', {n_tmpfs} tmpfs cases' if n_tmpfs else ' (tmpfs: mount refused, skipped)'}", flush=True)
     plans = [(i, False) for i in range(n)] + [(n + i, True) for i in range(n_tmpfs)]
