@@ -29,7 +29,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from cell.campaign import plan_campaign, run_campaign  # noqa: E402
+from cell.campaign import run_campaign  # noqa: E402
+from cell.campaign_plan import plan_campaign  # noqa: E402
 from cell.config import CellConfig  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / "results" / "campaign_speed.json"

@@ -30,7 +30,10 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 from rich.table import Table
 
-from cell.campaign import ERRORS, PAPER_BOUNDS, CampaignError, OnResult, TrialSpec, failure_key, is_complete
+from cell.campaign_plan import CampaignError, TrialSpec
+from cell.campaign_stats import ERRORS, PAPER_BOUNDS, failure_key
+from cell.campaign_stop import is_complete
+from cell.campaign_trial import OnResult
 from logs.replay import PAPER_STAGES_S, PAPER_TOTAL_S
 
 UNITS = {"center_um": "um", "depth_um": "um", "attitude_deg": "deg"}

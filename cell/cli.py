@@ -372,18 +372,12 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
 
 
 def _cmd_campaign(args: argparse.Namespace) -> int:
-    from cell.campaign import (
-        CampaignError,
-        CampaignRun,
-        StopRequest,
-        campaign_summary,
-        import_distributed,
-        is_complete,
-        parse_sweep,
-        plan_campaign,
-        run_campaign,
-    )
+    from cell.campaign import CampaignRun, run_campaign
+    from cell.campaign_engines import import_distributed
+    from cell.campaign_plan import CampaignError, parse_sweep, plan_campaign
     from cell.campaign_report import TrialLog, open_folder, plan_record, print_summary, progress_bar, write_outputs
+    from cell.campaign_stats import campaign_summary
+    from cell.campaign_stop import StopRequest, is_complete
     from cell.config import with_overrides
     from devices.sim.faults import parse_fault
 

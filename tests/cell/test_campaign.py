@@ -18,17 +18,9 @@ from typing import Any
 import numpy as np
 import pytest
 
-from cell.campaign import (
-    CampaignError,
-    TrialSpec,
-    campaign_summary,
-    parse_sweep,
-    plan_campaign,
-    run_campaign,
-    summarise,
-    sweep_points,
-    trial_seeds,
-)
+from cell.campaign import run_campaign
+from cell.campaign_plan import CampaignError, TrialSpec, parse_sweep, plan_campaign, sweep_points, trial_seeds
+from cell.campaign_stats import campaign_summary, summarise
 from cell.cli import main
 from cell.config import CellConfig, ConfigError
 

@@ -19,16 +19,10 @@ from typing import Any
 
 import pytest
 
-from cell.campaign import (
-    MAX_TRIALS,
-    CampaignError,
-    StopRequest,
-    TrialSpec,
-    plan_campaign,
-    run_campaign,
-    trial_seeds,
-)
+from cell.campaign import run_campaign
+from cell.campaign_plan import MAX_TRIALS, CampaignError, TrialSpec, plan_campaign, trial_seeds
 from cell.campaign_report import CAMPAIGN_JSON, open_folder, plan_record
+from cell.campaign_stop import StopRequest
 from cell.cli import main
 from cell.config import CellConfig
 from logs.reader import read_log
