@@ -5,7 +5,8 @@
 First two normal runs measure the typical run time (process start to exit; the shorter one is used)
 and when the first tick happens. Then each trial starts `cell run --seed K --out X.mcap`, SIGKILLs it
 at a random wall moment between 0.3 s and that run time, notes the kill's wall time (time.time_ns(),
-taken right after the kill signal is sent), runs `cell logs recover X.mcap -o Y.mcap`, and checks that
+taken right after the kill signal is sent), runs `cell logs recover X.partial.mcap -o Y.mcap` (a run
+writes its log under that partial name until it ends), and checks that
 - Y is a valid indexed MCAP: `logs.reader.read_log` reads it indexed (unless it holds no message),
   untruncated, without problems, and mcap's own reader finds a summary whose message count matches
   the messages it iterates;
@@ -52,6 +53,7 @@ from mcap.reader import make_reader
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from benchmarks.source_state import source_state  # noqa: E402
+from cell.run_log import partial_path  # noqa: E402
 from logs.reader import LogError, read_log  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / "results" / "crash_recovery.json"
@@ -118,16 +120,18 @@ def normal_run(seed: int, out: Path) -> dict[str, Any]:
     start_ns = time.time_ns()
     with subprocess.Popen([*cell_command(), "run", "--seed", str(seed), "--out", str(out)],
                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL) as proc:
-        watch = LogWatch(proc, out)
+        watch = LogWatch(proc, partial_path(out))  # the log under its partial name until the run ends
         watch.sleep_until(float("inf"))
     end_ns = time.time_ns()
     return _timing(seed, proc.returncode, start_ns, end_ns, ticks_of(out), watch.born_ns)
 
 
-def probe_run(seed: int, log: Path, out: Path, extra: list[str], kill_after_s: float) -> dict[str, Any]:
-    """A run killed at `kill_after_s` and recovered, for the first-tick delay of runs too long to finish."""
+def probe_run(seed: int, target: Path, out: Path, extra: list[str], kill_after_s: float) -> dict[str, Any]:
+    """A run to `target` killed at `kill_after_s` and its partial log recovered, for the first-tick delay of
+    runs too long to finish."""
+    log = partial_path(target)
     start_ns = time.time_ns()
-    with subprocess.Popen([*cell_command(), "run", "--seed", str(seed), "--out", str(log), *extra],
+    with subprocess.Popen([*cell_command(), "run", "--seed", str(seed), "--out", str(target), *extra],
                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL) as proc:
         watch = LogWatch(proc, log)
         watch.sleep_until(time.perf_counter() + kill_after_s)
@@ -199,8 +203,9 @@ def check_recovered(out: Path, kill_ns: int) -> dict[str, Any]:
 def trial(index: int, seed: int, delay_s: float, folder: Path, setup_allow_s: float,
           extra: list[str], after_flush_s: float | None = None) -> dict[str, Any]:
     """One kill. `setup_allow_s`: the longest the runner may take from opening the log to its first tick."""
-    log, out = folder / f"crash{index}.mcap", folder / f"recovered{index}.mcap"
-    cmd = [*cell_command(), "run", "--seed", str(seed), "--out", str(log), *extra]
+    target, out = folder / f"crash{index}.mcap", folder / f"recovered{index}.mcap"
+    log = partial_path(target)  # what a killed run leaves: its log under the partial name
+    cmd = [*cell_command(), "run", "--seed", str(seed), "--out", str(target), *extra]
     start_ns = time.time_ns()
     start = time.perf_counter()
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -299,7 +304,7 @@ def main() -> int:
             print(f"{index:3d} {seed:4d} {row['kill_after_start_s']:7.3f} {row['log_bytes'] or 0:8d} "
                   f"{row['ticks']:6d} {lag:>6s} {str(row['valid']):>5s} {node_txt:>9s} "
                   f"{ {True: 'ok', False: 'NO', None: '-'}[row['ok']]:>3s}  {row.get('note', '')}")
-            (folder / f"crash{row['trial']}.mcap").unlink(missing_ok=True)
+            (folder / f"crash{row['trial']}.partial.mcap").unlink(missing_ok=True)
             (folder / f"recovered{row['trial']}.mcap").unlink(missing_ok=True)
     lags = [r["lag_s"] for r in rows if r.get("lag_s") is not None and r["ok"] is not None]
     checked = [r["node"] for r in rows if r.get("node")]
