@@ -1126,8 +1126,9 @@ def check_run_config(path: Path, out: Path) -> Verdict:
     if result.code == 2 and verdict.kind != "bug":
         verdict.kind = "error"
         _check_message(verdict, "cell run", result, "")
-        if out.exists():
-            verdict.bug("cell run: exit 2 left a log behind", f"{out} ({out.stat().st_size} bytes)")
+        for left in (out, out.with_name(f"{out.stem}.partial{out.suffix}")):
+            if left.exists():
+                verdict.bug("cell run: exit 2 left a log behind", f"{left} ({left.stat().st_size} bytes)")
     elif result.code in (0, 1) and verdict.kind != "bug":
         try:
             contents = read_log(out)
