@@ -30,7 +30,7 @@ from cell.campaign_stop import (
     dask_worker_stop,
     init_worker,
     interrupted_reason,
-    sigint_ignored_by_new_workers,
+    stop_signals_blocked_for_new_workers,
 )
 from cell.campaign_trial import OnResult, TrialFn, error_result, in_worker, result_from_log, run_trial
 
@@ -73,7 +73,7 @@ def run_local(specs: Sequence[TrialSpec], workers: int, on_result: OnResult | No
         for i, spec in enumerate(specs):
             if stop.requested:
                 break
-            with sigint_ignored_by_new_workers() if i < workers else contextlib.nullcontext():
+            with stop_signals_blocked_for_new_workers() if i < workers else contextlib.nullcontext():
                 futures[pool.submit(in_worker, trial_fn, spec)] = spec  # the first ones start the workers
         _collect(futures, record, broken, stop, PoolWorkers(pool, shared))
     for spec in sorted(broken, key=lambda s: (s.point, s.trial)):
@@ -83,7 +83,7 @@ def run_local(specs: Sequence[TrialSpec], workers: int, on_result: OnResult | No
                 record(recovered)
             continue
         with _pool(1, context, shared) as alone:
-            with sigint_ignored_by_new_workers():
+            with stop_signals_blocked_for_new_workers():
                 lone = {alone.submit(in_worker, trial_fn, spec): spec}
             again: list[TrialSpec] = []
             _collect(lone, record, again, stop, PoolWorkers(alone, shared))
@@ -123,19 +123,19 @@ def _collect(futures: dict[Future[dict[str, Any]], TrialSpec], record: OnResult,
                 if result.get("skipped") or interrupted_reason(result.get("reason")):
                     # a worker was signalled (or told to stop): the campaign stops as if it had been
                     stop.request(str(result.get("reason") or CAMPAIGN_STOPPED))
-        if stop.requested:
-            for future in pending:
-                future.cancel()
-            if workers is not None:
-                workers.tell(stop)
-                if stop.overdue():  # a trial that does not reach its safe stop: its worker is killed
-                    workers.kill()
-                    for future in pending:
-                        if not future.done():
-                            record({**error_result(futures[future], RuntimeError(
-                                f"the trial did not stop within {STOP_GRACE_S:.0f} s of {stop.reason}")),
-                                "interrupted": True})
-                    return
+        # Trials not started are skipped by their worker (it sees the stop first), never cancelled here: a
+        # cancelled future makes Python 3.11's pool crash its manager thread if the pool then breaks
+        # (InvalidStateError in terminate_broken), and the campaign would wait for ever.
+        if stop.requested and workers is not None:
+            workers.tell(stop)
+            if stop.overdue():  # a trial that does not reach its safe stop: its worker is killed
+                workers.kill()
+                for future in pending:
+                    if not future.done():
+                        record({**error_result(futures[future], RuntimeError(
+                            f"the trial did not stop within {STOP_GRACE_S:.0f} s of {stop.reason}")),
+                            "interrupted": True})
+                return
 
 
 def import_distributed() -> Any:

@@ -178,19 +178,24 @@ FORWARDED = tuple(s for s in (getattr(signal, "SIGTERM", None), getattr(signal, 
 
 
 @contextlib.contextmanager
-def sigint_ignored_by_new_workers() -> Any:
-    """While worker processes start: SIGINT ignored here for the few milliseconds of the spawn, so that a
-    worker starts with it ignored (a disposition kept across exec) until its initializer installs the handler:
-    the terminal's Ctrl-C while a worker imports would otherwise be a KeyboardInterrupt traceback there and a
-    broken pool."""
-    if threading.current_thread() is not threading.main_thread() or not hasattr(signal, "SIGINT"):
+def stop_signals_blocked_for_new_workers() -> Any:
+    """While worker processes start: SIGINT, SIGTERM and SIGHUP blocked here for the few milliseconds of the
+    spawn, so that a worker starts with them blocked (the mask is kept across exec) until its initializer has
+    installed its handlers and unblocks them. A signal meanwhile waits instead of killing a worker that is
+    still importing (a Ctrl-C was a KeyboardInterrupt traceback there, a forwarded SIGTERM a dead worker:
+    a broken pool). Nothing is lost here either: a signal to the campaign in that moment is delivered when
+    the mask is restored. The resource tracker is started first: starting it unblocks SIGINT and SIGTERM."""
+    if threading.current_thread() is not threading.main_thread() or not hasattr(signal, "pthread_sigmask"):
         yield
         return
-    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    from multiprocessing import resource_tracker
+
+    resource_tracker.ensure_running()
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
     try:
         yield
     finally:
-        signal.signal(signal.SIGINT, previous)
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
 
 
 class PoolWorkers:
