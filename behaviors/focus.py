@@ -16,6 +16,15 @@ LOST_FRAME_RETRIES = 2
 CenterFn = Callable[[CellLeaf], float]
 
 
+def distinct_samples(z_mm: list[float], scores: list[float]) -> tuple[np.ndarray, np.ndarray]:
+    """The sweep's samples with those at the same landed z (a stage's resolution can make two planned steps
+    land on one position) merged: their mean score. Positions within 1 nm are the same."""
+    z = np.round(np.asarray(z_mm, dtype=float), 6)
+    unique, index = np.unique(z, return_inverse=True)
+    merged = np.bincount(index, weights=np.asarray(scores, dtype=float)) / np.bincount(index)
+    return unique, merged
+
+
 class Autofocus(CellLeaf):
     """Sweep W1 z around `center(leaf)` (mm), score each C1 frame, and end at the sub-step peak.
 
@@ -81,8 +90,11 @@ class Autofocus(CellLeaf):
         return self._finish_pass()
 
     def _finish_pass(self) -> Status:
-        scores = np.asarray(self._scores)
-        found = focus.peak(np.asarray(self._z), scores)
+        z_mm, scores = distinct_samples(self._z, self._scores)
+        if z_mm.size < 3:  # a sweep shorter than three steps, or a stage too coarse to land on them
+            return self.fail("focus_not_found", f"sweep {self._pass} landed on {z_mm.size} distinct z position(s) "
+                             f"in {min(self._z):.4f}..{max(self._z):.4f} mm: a focus peak needs at least 3")
+        found = focus.peak(z_mm, scores)
         # Contrast, not the MAD significance: a short sweep around the peak has no flat floor to judge by.
         contrast = float(scores.max() / max(scores.min(), 1e-12))
         ok = contrast >= self.min_contrast and not found.at_sweep_end

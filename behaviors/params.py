@@ -175,3 +175,6 @@ class ProcessParams(BaseModel):
             if 2.0 * half_range_mm / step_mm > MAX_FOCUS_SAMPLES:
                 raise ValueError(f"{name} / focus_step_mm: a focus sweep of {2.0 * half_range_mm / step_mm:.0f} "
                                  f"frames (at most {MAX_FOCUS_SAMPLES}); take a larger focus_step_mm")
+            if half_range_mm < step_mm:
+                raise ValueError(f"{name} ({half_range_mm:g}) / focus_step_mm: a focus sweep of fewer than 3 frames "
+                                 f"(the half range must be at least the step, {step_mm:g} mm) finds no peak")

@@ -7,6 +7,7 @@ import logging
 import math
 import subprocess
 import time
+import traceback
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -391,8 +392,12 @@ class Run:
             reason = "operator_abort"
         else:
             reason = f"fault:software:{type(error).__name__}"
-            log.error("software fault in %s", failed_leaf, exc_info=error)
-            self.rec.log("ERROR", f"{reason} in {failed_leaf}: {error!r}"[:2000], self._log_time(), name="cell.runner")
+            # One line for the operator (the traceback with -v); the whole traceback goes into the log.
+            log.error("software fault in %s: %s: %s", failed_leaf, type(error).__name__, str(error)[:300])
+            log.debug("software fault in %s", failed_leaf, exc_info=error)
+            trace = "".join(traceback.format_exception(error))
+            self.rec.log("ERROR", f"{reason} in {failed_leaf}: {error!r}\n{trace}"[-8000:], self._log_time(),
+                         name="cell.runner")
         ctx = getattr(self, "ctx", None)
         if ctx is not None:
             ctx.failures.append(FailureRecord(failed_leaf or "?", "", reason, str(error)[:2000], self.clock.now_ns()))

@@ -172,3 +172,21 @@ def test_safe_stop_lifts_a_straight_up_keeps_vacuum_and_switches_uv_off() -> Non
     assert w4.called("move_to") == [{"z": 5.0 + ctx.process.lift_clear_mm}]  # z only, upwards
     assert ctx.devices.vacuum.is_on()
     assert not ctx.devices.uv.is_on()
+
+
+def test_autofocus_with_a_sweep_too_short_for_a_peak_fails_instead_of_raising() -> None:
+    from behaviors.focus import Autofocus
+
+    ctx = make_context()
+    leaf = Autofocus("FocusA", lambda leaf: 1.53, "a/focus_z_mm", half_range_mm=0.01, step_mm=0.04)
+    result = tick_until_done(leaf, ctx)
+    assert (result.status, result.reason) == (Status.FAILURE, "focus_not_found")
+    assert "landed on 1 distinct z position" in result.feedback
+
+
+def test_autofocus_merges_samples_that_landed_on_one_position() -> None:
+    from behaviors.focus import distinct_samples
+
+    z, scores = distinct_samples([1.5, 1.6, 1.6, 1.7000000001], [1.0, 2.0, 4.0, 1.0])
+    assert z.tolist() == [1.5, 1.6, 1.7]
+    assert scores.tolist() == [1.0, 3.0, 1.0]
