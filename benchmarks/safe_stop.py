@@ -7,7 +7,8 @@ Every family drives the real command line, `.venv/bin/cell`, as a user would (va
 in-process, in worker processes). The safe state, checked on every result that is not a success, is
 `final_state` of the JSON: `uv_on` false, `stages_moving` empty, `safe` true (A clear of B by the cell's
 own knowledge: a missing key is a failure), `vacuum_on` true unless `part_released`; and `truth.collisions`
-0 where the truth says. A valid log: `logs.reader.read_log` reads it indexed, untruncated and without
+0 where the truth says. One shortfall is no bug: a vacuum the vacuum-loss fault took away (the truth's
+`lost_by_fault`), which the run must report (outcome "failed", `unsafe` naming only that). A valid log: `logs.reader.read_log` reads it indexed, untruncated and without
 problems, mcap's reader finds a summary with statistics whose message count is the number of messages
 it iterates, and the log holds a `/run/summary` message (checked in a subprocess, with a time limit).
 
@@ -249,16 +250,19 @@ def safe_state_problems(result: dict[str, Any]) -> list[Problem]:
         problems.append(("UV lamp not off at the end", f"uv_on={state.get('uv_on')!r}"))
     if state.get("stages_moving") != []:
         problems.append(("stages still moving at the end", f"{state.get('stages_moving')!r}"))
+    truth = result.get("truth")
+    # A vacuum lost to the vacuum-loss fault cannot be kept: the run must say so (outcome "failed", the
+    # unsafe list naming it), and that one shortfall is no bug. Anything else short of safe is.
+    lost = isinstance(truth, dict) and bool(truth.get("lost_by_fault"))
+    unsafe = [u for u in state.get("unsafe") or [] if not (lost and str(u).startswith("vacuum off"))]
     if "safe" not in state:
         problems.append(("final_state.safe missing (A clear of B unknown)", ""))
-    elif state["safe"] is not True:
+    elif state["safe"] is not True and (unsafe or result.get("outcome") != "failed"):
         problems.append(("final_state.safe not true", f"safe={state['safe']!r} unsafe={state.get('unsafe')!r} "
                                                       f"a_clear_of_b_mm={state.get('a_clear_of_b_mm')!r}"))
     reason = str(result.get("reason") or "")
-    if not state.get("part_released") and state.get("vacuum_on") is not True and "vacuum" not in reason:
-        # (a stop for the vacuum's own failure has no suction to keep)
+    if not state.get("part_released") and state.get("vacuum_on") is not True and not lost:
         problems.append(("vacuum off although A was not released", f"reason {reason!r}: {state!r}"[:300]))
-    truth = result.get("truth")
     if isinstance(truth, dict) and truth.get("collisions"):
         problems.append(("truth: a collision", f"collisions={truth['collisions']!r}"))
     return problems

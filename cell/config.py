@@ -165,8 +165,11 @@ def check_process_fits_sim(process: ProcessParams, sim: SimConfig) -> None:
     if process.lift_clear_mm <= sim.parts.b_counterbore_depth_mm:
         raise ValueError(f"process.lift_clear_mm = {process.lift_clear_mm:g} does not lift A out of B's "
                          f"counterbore (sim.parts.b_counterbore_depth_mm = {sim.parts.b_counterbore_depth_mm:g})")
-
-
+    lift_s = process.lift_clear_mm / sim.w4.z.speed_per_s
+    if lift_s > process.safe_stop_timeout_s:
+        raise ValueError(f"process.lift_clear_mm = {process.lift_clear_mm:g} at sim.w4.z.speed_per_s = "
+                         f"{sim.w4.z.speed_per_s:g} takes {lift_s:.0f} s, longer than the safe stop waits "
+                         f"(process.safe_stop_timeout_s = {process.safe_stop_timeout_s:g}): A would be left short")
 
 
 def _describe(error: ValidationError) -> str:

@@ -308,9 +308,8 @@ class Run:
             stop = self._assemble(supervisor)
         except BaseException as error:  # noqa: BLE001 - whatever escapes the tree ends in the safe stop
             stop = self._software_fault(error)
-        if stop.safe_stop:
-            self._safe_stop(stop.reason)
-        report = self._check_safe_state()
+        # the runner's safe stop once after a fault; after the tree's own, only if that fell short
+        report = self._safe_stop(stop.reason) if stop.safe_stop else self._check_safe_state()
         outcome, reason = stop.outcome, stop.reason
         if outcome == "success":
             outcome, reason = inspect_part(py_trees.blackboard.Blackboard.storage.get("/measured"),
@@ -429,17 +428,19 @@ class Run:
     def _stopper(self) -> SafeStop:
         process = self.config.process
         return SafeStop(self.devices, self.clock, self.knowledge, process.lift_clear_mm, self.config.run.tick_s,
-                        process.safe_stop_timeout_s)
+                        process.safe_stop_timeout_s, process.cure_time_s)
 
     def _release_z(self) -> float | None:
         ctx = getattr(self, "ctx", None)
         return ctx.release_w4_z_mm if ctx is not None and ctx.part_released else None
 
-    def _safe_stop(self, reason: str) -> None:
-        """The runner's own safe stop (the tree cannot run it after a fault): stop, UV off, lift A clear."""
+    def _safe_stop(self, reason: str) -> SafeStopReport:
+        """The runner's own safe stop (the tree cannot run it after a fault): stop, UV off, lift A clear; what
+        the devices say afterwards."""
         report = self._stopper().stop(self._release_z())
         self._emit_safe("/device", {"device": "cell", "command": "fault_stop",
                                     "args": {"reason": reason, "problems": report.problems}})
+        return report
 
     def _check_safe_state(self) -> SafeStopReport:
         """The safe state checked from the devices; if the tree's own safe stop left it short, the runner's
@@ -448,8 +449,7 @@ class Run:
         report = stopper.check(SafeStopReport(), self._release_z())
         if report.safe or self._finished_assembly():
             return report
-        self._safe_stop("safe state not reached: " + "; ".join(report.unsafe))
-        return stopper.check(SafeStopReport(), self._release_z())
+        return self._safe_stop("safe state not reached: " + "; ".join(report.unsafe))
 
     def _finished_assembly(self) -> bool:
         """The tree released A and lifted the sucker: nothing more to make safe than it did."""

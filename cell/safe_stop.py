@@ -2,7 +2,8 @@
 
 Safe means (SPEC.md section 2): every stage stopped, the UV lamp off, A lifted straight up until it is at
 least `process.lift_clear_mm` above B's top surface (once A is released: the sucker at least that far above
-where it let go of A), the vacuum kept on unless the glue is cured. Both the stop and the check depend on
+where it let go of A), the vacuum kept on unless the glue is cured (a vacuum lost to a fault is reported as
+not achieved: nothing holds A). Both the stop and the check depend on
 nothing that can fail before them: not the log, not the tree, not arithmetic on config values. Every
 device call is guarded (any exception is a problem to report, never a reason to skip the rest), and the
 result says precisely what could not be achieved, from what the devices and the cell's own knowledge say
@@ -107,6 +108,7 @@ class SafeStop:
     lift_clear_mm: float
     tick_s: float
     timeout_s: float
+    cure_time_s: float = math.inf  # the UV dose (s) after which the glue holds A without the vacuum
 
     def required_w4_z_mm(self, problems: list[str], release_w4_z_mm: float | None) -> float | None:
         """W4's lowest z that leaves A (or, once released, the sucker) clear; None if unknown."""
@@ -217,6 +219,12 @@ class SafeStop:
             report.unsafe.append("UV lamp still on")
         vacuum = _call(problems, "vacuum.is_on", lambda: devices.vacuum.is_on())
         report.vacuum_on = None if vacuum is None else bool(vacuum)
+        if not report.vacuum_on and release_w4_z_mm is None:  # not released by the cell: lost, or unknown
+            dose = _call(problems, "uv.dose_s", lambda: devices.uv.dose_s())
+            cured = isinstance(dose, float | int) and float(dose) + 1e-9 >= self.cure_time_s
+            if not cured:
+                state = "off" if report.vacuum_on is False else "unknown"
+                report.unsafe.append(f"vacuum {state} with the glue not cured: A is not held")
         clearance = self.clearance_mm(problems, release_w4_z_mm)
         report.a_clear_of_b_mm = clearance
         what = "the sucker" if release_w4_z_mm is not None else "A"

@@ -498,3 +498,13 @@ def test_each_value_at_each_of_its_bounds_validates_or_is_a_config_error() -> No
 def test_a_sim_placement_the_machine_cannot_work_with_is_refused(table: dict[str, Any], match: str) -> None:
     with pytest.raises(ValueError, match=match):
         SimConfig.model_validate(table)
+
+
+def test_a_lift_the_safe_stop_cannot_finish_in_time_is_refused() -> None:
+    data = {"process": {"lift_clear_mm": 14.0}, "sim": {"w4": {"z": {"speed_per_s": 0.001}}}}
+    with pytest.raises(ConfigError, match="longer than the safe stop waits"):
+        config_from_dict(data)
+    data["process"]["safe_stop_timeout_s"] = 3600.0
+    with pytest.raises(ConfigError, match="takes 14000 s"):
+        config_from_dict(data)
+    config_from_dict({"process": {"lift_clear_mm": 1.0}, "sim": {"w4": {"z": {"speed_per_s": 0.01}}}})

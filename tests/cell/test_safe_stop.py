@@ -129,7 +129,10 @@ def test_an_exception_of_any_type_in_the_tick_path_ends_in_the_safe_stop(
 
 def test_a_vacuum_lost_before_the_first_tick_is_never_switched_back_on(tmp_path: Path) -> None:
     result = run_assembly(CellConfig(), 1, tmp_path / "vacuum.mcap", faults=["vacuum-loss@0"])
-    assert (result.outcome, result.reason) == ("aborted", "fault:vacuum:vacuum_loss")
+    # the safe stop cannot keep a vacuum that is gone: it says so, and the run is failed, not a clean stop
+    assert result.outcome == "failed"
+    assert result.reason == "fault:vacuum:vacuum_loss; unsafe: vacuum off with the glue not cured: A is not held"
+    assert result.final_state["unsafe"] == ["vacuum off with the glue not cured: A is not held"]
     assert result.ticks == 1
     commands = [p["command"] for p in read_log(tmp_path / "vacuum.mcap").payloads("/device")]
     assert "vacuum_on" not in commands
