@@ -252,3 +252,15 @@ def test_out_a_fifo_nobody_reads_is_refused_without_hanging(tmp_path: Path) -> N
     assert (done.returncode, done.stdout) == (2, "")
     assert done.stderr.startswith("cell: error: --out ")
     assert "FIFO" in done.stderr
+
+
+def test_the_plain_report_says_what_the_safe_stop_could_not_achieve(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from cell.cli import main
+
+    out = tmp_path / "[/x]lost.mcap"  # rich markup in a path is printed as text
+    assert main(["run", "--fault", "vacuum-loss@3", "--out", str(out)]) == 1
+    text = " ".join(capsys.readouterr().out.split())
+    assert "failed: fault:vacuum:vacuum_loss" in text
+    assert "safe state NOT reached: vacuum off with the glue not cured: A is not held" in text
+    assert "[/x]lost.mcap" in text
