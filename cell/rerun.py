@@ -77,6 +77,11 @@ def rerun(contents: LogContents, out: Path, config: CellConfig | None = None) ->
     seed, faults = logged_run(contents)
     config = config or logged_config(contents)
     calibration = logged_calibration(contents)  # everything from the log is read before anything runs
+    driver = config.devices.get("driver", "sim")
+    if driver != "sim":  # re-simulating means the simulated cell: never drive a real one again from a log
+        raise LogMetadataError(f"{contents.source}: the run's config drives the cell through {driver!r}; "
+                               "`cell rerun` re-simulates on the simulated cell only (give a --config whose "
+                               "[devices] driver is \"sim\")")
     result = run_assembly(config, seed, out, faults=faults, calibration=calibration)
     before, after = tick_trace(contents), tick_trace(read_log(out))
     first = next((i for i, (a, b) in enumerate(zip(before, after, strict=False)) if a != b), None)

@@ -115,3 +115,14 @@ def test_nan_frames_from_a_driver_end_the_run_in_the_safe_stop(tmp_path: Path) -
     assert result.final_state["vacuum_on"]
     assert not result.final_state["uv_on"]
     assert read_log(out).indexed
+
+
+def test_rerun_of_a_hardware_log_refuses_to_drive_the_cell_again(tmp_path: Path) -> None:
+    from cell.rerun import rerun
+    from logs.reader import LogError
+
+    out = tmp_path / "hw.mcap"
+    Run(_config(max_sim_time_s=3.0), SEED, out).execute()
+    with pytest.raises(LogError, match="re-simulates on the simulated cell only"):
+        rerun(read_log(out), tmp_path / "again.mcap")
+    assert not (tmp_path / "again.mcap").exists()
