@@ -8,9 +8,10 @@ in-process, in worker processes). The safe state, checked on every result that i
 `final_state` of the JSON: `uv_on` false, `stages_moving` empty, `safe` true (A clear of B by the cell's
 own knowledge: a missing key is a failure), `vacuum_on` true unless `part_released`; and `truth.collisions`
 0 where the truth says. One shortfall is no bug: a vacuum the vacuum-loss fault took away (the truth's
-`lost_by_fault`), which the run must report (outcome "failed", `unsafe` naming only that). A valid log: `logs.reader.read_log` reads it indexed, untruncated and without
-problems, mcap's reader finds a summary with statistics whose message count is the number of messages
-it iterates, and the log holds a `/run/summary` message (checked in a subprocess, with a time limit).
+`lost_by_fault`), which the run must report (outcome "failed", `unsafe` naming only that). A valid
+log: `logs.reader.read_log` reads it indexed, untruncated and without problems, mcap's reader finds a
+summary with statistics whose message count is the number of messages it iterates, and the log holds a
+`/run/summary` message (checked in a subprocess, with a time limit).
 
 disk (default 50 + 10): `prlimit --fsize=N cell run --seed K --json --out DIR/run.mcap`, N uniform between
     50 KB and 80 % of a full log (measured first by one normal run; logs of other seeds are up to ~15 %
