@@ -11,23 +11,10 @@ from pathlib import Path
 
 import pytest
 
-from cell.cli import main
 from logs.reader import read_log
+from tests.cell.cli_helpers import assert_one_error_line, run_cell
 
 SHORT_RUN = "[run]\nmax_sim_time_s = 0.3\n"
-
-
-def _cell(argv: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str, str]:
-    code = main(argv)
-    captured = capsys.readouterr()
-    return code, captured.out, captured.err
-
-
-def _one_error_line(err: str, *names: str) -> None:
-    assert err.startswith("cell: error: ")
-    assert err.count("\n") == 1
-    for name in names:
-        assert name in err
 
 
 def test_out_an_existing_directory_is_a_usage_error_before_the_run(
@@ -35,9 +22,9 @@ def test_out_an_existing_directory_is_a_usage_error_before_the_run(
 ) -> None:
     folder = tmp_path / "logs"
     folder.mkdir()
-    code, out, err = _cell(["run", "--seed", "1", "--out", str(folder), "--json"], capsys)
+    code, out, err = run_cell(["run", "--seed", "1", "--out", str(folder), "--json"], capsys)
     assert (code, out) == (2, "")
-    _one_error_line(err, str(folder), "is a directory")
+    assert_one_error_line(err, str(folder), "is a directory")
     assert list(folder.iterdir()) == []
 
 
@@ -45,9 +32,9 @@ def test_out_below_a_file_is_a_usage_error(tmp_path: Path, capsys: pytest.Captur
     blocker = tmp_path / "notes.txt"
     blocker.write_text("a file, not a folder\n")
     target = blocker / "sub" / "run.mcap"
-    code, out, err = _cell(["run", "--out", str(target)], capsys)
+    code, out, err = run_cell(["run", "--out", str(target)], capsys)
     assert (code, out) == (2, "")
-    _one_error_line(err, str(target), "not a directory")
+    assert_one_error_line(err, str(target), "not a directory")
     assert blocker.read_text() == "a file, not a folder\n"
 
 
@@ -57,9 +44,9 @@ def test_out_in_a_read_only_folder_is_a_usage_error(tmp_path: Path, capsys: pyte
     folder.mkdir()
     folder.chmod(0o500)
     try:
-        code, _, err = _cell(["run", "--out", str(folder / "new" / "run.mcap")], capsys)
+        code, _, err = run_cell(["run", "--out", str(folder / "new" / "run.mcap")], capsys)
         assert code == 2
-        _one_error_line(err, str(folder / "new" / "run.mcap"), "cannot write")
+        assert_one_error_line(err, str(folder / "new" / "run.mcap"), "cannot write")
         assert list(folder.iterdir()) == []
     finally:
         folder.chmod(0o700)
@@ -67,9 +54,9 @@ def test_out_in_a_read_only_folder_is_a_usage_error(tmp_path: Path, capsys: pyte
 
 def test_out_where_the_path_cannot_exist_is_a_usage_error(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     target = tmp_path / ("n" * 300) / "run.mcap"  # a name over the file system's limit
-    code, out, err = _cell(["run", "--out", str(target)], capsys)
+    code, out, err = run_cell(["run", "--out", str(target)], capsys)
     assert (code, out) == (2, "")
-    _one_error_line(err, "cannot write the file there")
+    assert_one_error_line(err, "cannot write the file there")
     assert list(tmp_path.iterdir()) == []
 
 
@@ -78,7 +65,7 @@ def test_out_in_new_folders_and_over_an_old_log_still_runs(tmp_path: Path, capsy
     config.write_text(SHORT_RUN)
     target = tmp_path / "a" / "b" / "run.mcap"
     for _ in range(2):  # the second time over the log of the first
-        code, _, err = _cell(["run", "--config", str(config), "--out", str(target), "--json"], capsys)
+        code, _, err = run_cell(["run", "--config", str(config), "--out", str(target), "--json"], capsys)
         assert code in (0, 1), err
         contents = read_log(target)
         assert contents.last("/run/summary") is not None

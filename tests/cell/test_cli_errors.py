@@ -21,27 +21,15 @@ from cell.cli import main
 from logs.reader import read_log
 from logs.recorder import Recorder
 from logs.testing import write_synthetic_run
+from tests.cell.cli_helpers import assert_one_error_line, run_cell
 
 SHORT_RUN = "[run]\nmax_sim_time_s = 0.3\n"
 
 
-def _cell(argv: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str, str]:
-    code = main(argv)
-    captured = capsys.readouterr()
-    return code, captured.out, captured.err
-
-
-def _one_error_line(err: str, *names: str) -> None:
-    assert err.startswith("cell: error: "), err
-    assert err.count("\n") == 1, err
-    for name in names:
-        assert name in err, (name, err)
-
-
 def _refused(argv: list[str], capsys: pytest.CaptureFixture[str], *names: str) -> None:
-    code, out, err = _cell(argv, capsys)
+    code, out, err = run_cell(argv, capsys)
     assert (code, out) == (2, ""), (code, out, err)
-    _one_error_line(err, *names)
+    assert_one_error_line(err, *names)
 
 
 @pytest.fixture(scope="module")
@@ -126,7 +114,7 @@ def test_recover_into_new_folders_and_through_a_symlink_still_works(
 ) -> None:
     path, before = log
     out = tmp_path / "a" / "b" / "recovered.mcap"
-    code, stdout, err = _cell(["logs", "recover", str(path), "-o", str(out)], capsys)
+    code, stdout, err = run_cell(["logs", "recover", str(path), "-o", str(out)], capsys)
     assert (code, err) == (0, "")
     assert read_log(out).metadata.keys() == read_log(path).metadata.keys()
     link = tmp_path / "link.mcap"
@@ -269,10 +257,10 @@ def test_a_log_cut_off_before_its_metadata_is_refused_by_name(
     _cut_log(path, short_log, records)
     before = path.read_bytes()
     _must_not_run(monkeypatch, "cell.rerun", "run_assembly")
-    code, out, err = _cell([command, str(path)], capsys)
+    code, out, err = run_cell([command, str(path)], capsys)
     assert (code, out) == (2, "")
     expected = missing if command == "rerun" or missing != "microcell" else "config"  # reperceive needs no seed
-    _one_error_line(err, str(path), f"no {expected} metadata", "cut off")
+    assert_one_error_line(err, str(path), f"no {expected} metadata", "cut off")
     assert path.read_bytes() == before
 
 
@@ -313,9 +301,9 @@ def test_a_log_with_its_metadata_but_no_tick_reruns_and_reperceives(
 ) -> None:
     path = tmp_path / "cut.mcap"
     _cut_log(path, short_log, ["microcell", "config", "calibration"])
-    code, out, err = _cell(["reperceive", str(path), "--json"], capsys)
+    code, out, err = run_cell(["reperceive", str(path), "--json"], capsys)
     assert (code, err) == (0, "")
-    code, out, err = _cell(["rerun", str(path), "--json"], capsys)
+    code, out, err = run_cell(["rerun", str(path), "--json"], capsys)
     assert code == 1
     assert err == ""
     assert '"first_difference_tick": 1' in out
@@ -328,7 +316,7 @@ def test_reperceive_shows_a_path_with_brackets_as_it_is(
     odd = tmp_path / "[bold]trial[" / "x].mcap"  # rich markup in the path: shown as text, not parsed (a MarkupError)
     odd.parent.mkdir()
     shutil.copyfile(path, odd)
-    code, out, err = _cell(["reperceive", str(odd)], capsys)
+    code, out, err = run_cell(["reperceive", str(odd)], capsys)
     assert (code, err) == (0, "")
     assert "[bold]trial[/x].mcap" in out.replace("\n", "").replace(" ", "")
 
@@ -336,7 +324,7 @@ def test_reperceive_shows_a_path_with_brackets_as_it_is(
 # --- the terminal's encoding and the last line of defence -------------------------------------------
 
 
-def _ascii_cell(*argv: str, cwd: Path) -> subprocess.CompletedProcess[str]:
+def _asciirun_cell(*argv: str, cwd: Path) -> subprocess.CompletedProcess[str]:
     env = {**os.environ, "PYTHONIOENCODING": "ascii", "COLUMNS": "200"}
     return subprocess.run([sys.executable, "-m", "cell.cli", *argv], cwd=cwd, env=env, capture_output=True,
                           text=True, encoding="ascii", errors="strict", timeout=120)
@@ -345,18 +333,18 @@ def _ascii_cell(*argv: str, cwd: Path) -> subprocess.CompletedProcess[str]:
 def test_an_ascii_terminal_gets_non_ascii_paths_escaped(tmp_path: Path) -> None:
     (tmp_path / "short.toml").write_text(SHORT_RUN)
     for extra in (["--json"], []):
-        done = _ascii_cell("run", "--config", "short.toml", "--out", "runs/réussi.mcap", *extra, cwd=tmp_path)
+        done = _asciirun_cell("run", "--config", "short.toml", "--out", "runs/réussi.mcap", *extra, cwd=tmp_path)
         assert done.returncode in (0, 1), done.stderr
         assert "Traceback" not in done.stderr
         assert "UnicodeEncodeError" not in done.stderr
         assert ("r\\u00e9ussi" if extra else "r\\xe9ussi") in done.stdout
     assert (tmp_path / "runs" / "réussi.mcap").is_file()
-    done = _ascii_cell("replay", "runs/réussi.mcap", cwd=tmp_path)
+    done = _asciirun_cell("replay", "runs/réussi.mcap", cwd=tmp_path)
     assert done.returncode == 0
     assert "Traceback" not in done.stderr
-    done = _ascii_cell("replay", "runs/absent-é.mcap", cwd=tmp_path)
+    done = _asciirun_cell("replay", "runs/absent-é.mcap", cwd=tmp_path)
     assert done.returncode == 2
-    _one_error_line(done.stderr, "absent-\\xe9.mcap")
+    assert_one_error_line(done.stderr, "absent-\\xe9.mcap")
 
 
 def test_an_unexpected_exception_is_one_line_and_the_traceback_only_with_v(
@@ -368,11 +356,11 @@ def test_an_unexpected_exception_is_one_line_and_the_traceback_only_with_v(
         raise RuntimeError("a bug\nover two lines")
 
     monkeypatch.setattr("logs.replay.analyse", broken)
-    code, out, err = _cell(["replay", str(path)], capsys)
+    code, out, err = run_cell(["replay", str(path)], capsys)
     assert (code, out) == (1, "")
     assert err == ("cell: error: internal error: RuntimeError: a bug\\nover two lines "
                    "(please report; details with -v)\n")
-    code, out, err = _cell(["-v", "replay", str(path)], capsys)
+    code, out, err = run_cell(["-v", "replay", str(path)], capsys)
     assert code == 1
     assert "Traceback (most recent call last)" in err
     assert err.endswith("(please report; details with -v)\n")
@@ -389,7 +377,7 @@ def test_an_unexpected_os_error_is_one_line_naming_the_file(
         raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(report))
 
     monkeypatch.setattr("logs.report.write_report", disk_full)
-    code, out, err = _cell(["replay", str(path), "--report", str(report)], capsys)
+    code, out, err = run_cell(["replay", str(path), "--report", str(report)], capsys)
     assert (code, out) == (1, "")
-    _one_error_line(err, str(report), "No space left on device")
+    assert_one_error_line(err, str(report), "No space left on device")
     assert "internal error" not in err
