@@ -260,7 +260,8 @@ def test_the_plain_report_says_what_the_safe_stop_could_not_achieve(
 
     out = tmp_path / "[/x]lost.mcap"  # rich markup in a path is printed as text
     assert main(["run", "--fault", "vacuum-loss@3", "--out", str(out)]) == 1
-    text = " ".join(capsys.readouterr().out.split())
+    printed = capsys.readouterr().out
+    text = " ".join(printed.split())  # rich wraps long lines at the terminal's width
     assert "failed: fault:vacuum:vacuum_loss" in text
     assert "safe state NOT reached: vacuum off with the glue not cured: A is not held" in text
-    assert "[/x]lost.mcap" in text
+    assert "[/x]lost.mcap" in "".join(printed.split())  # the path, wrapped or not, has no spaces
