@@ -58,7 +58,8 @@ def _finite(obj: Any) -> Any:
 MAX_SEED = 2**32 - 1  # numpy's SeedSequence of one 32-bit word; a negative seed is refused by numpy
 MAX_RUN_TIME_S = 7200.0  # as cell.config's: the longest run time limit (an assembly takes about 300 s)
 MAX_TRIALS, MAX_WORKERS = 100_000, 256
-MAX_TICK = 10**9  # far beyond any log's ticks (7200 s at 1 ms a tick is 7.2 million)
+MAX_TICK = 10**40 - 1  # --at-tick names a tick of a log, whatever the log holds (a foreign log's numbers
+# too: Python's ints do not overflow); only its 40 digits are bounded
 
 
 def _shown_arg(text: str) -> str:

@@ -508,3 +508,8 @@ def test_a_lift_the_safe_stop_cannot_finish_in_time_is_refused() -> None:
     with pytest.raises(ConfigError, match="takes 14000 s"):
         config_from_dict(data)
     config_from_dict({"process": {"lift_clear_mm": 1.0}, "sim": {"w4": {"z": {"speed_per_s": 0.01}}}})
+
+
+def test_at_tick_takes_any_tick_a_log_may_hold() -> None:
+    # a foreign or damaged log may number its ticks past any real run's (the replay fuzzer made 1e30)
+    assert build_parser().parse_args(["replay", "x", "--at-tick", str(10**30)]).at_tick == 10**30
