@@ -71,13 +71,19 @@ def _start(out: Path, *extra: str) -> subprocess.Popen[str]:
                             text=True, start_new_session=True, cwd=Path(__file__).resolve().parents[2])
 
 
+def _in_flight(out: Path) -> list[Path]:
+    return sorted(out.rglob("trial-*.partial.mcap"))
+
+
 def _mid_trial(proc: subprocess.Popen[str], out: Path) -> set[int]:
-    """Wait until the first trial has ended (its log has its final name): the other worker is mid-trial."""
+    """Wait until the first trial has ended (its log has its final name) and another is in flight (its log
+    still has its partial name): two trials on two workers may end within moments of each other."""
     deadline = time.monotonic() + 120
-    while not _final_logs(out):
+    while not (_final_logs(out) and _in_flight(out)):
         assert proc.poll() is None, proc.communicate()
-        assert time.monotonic() < deadline, "no trial ended within 120 s"
+        assert time.monotonic() < deadline, "no trial ended with another in flight within 120 s"
         time.sleep(0.05)
+    time.sleep(0.3)  # the trial in flight is ticking: its run's signal handlers are in
     workers = _children(proc.pid)
     assert workers, "the campaign has no worker processes"
     return workers
