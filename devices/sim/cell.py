@@ -11,6 +11,7 @@ from devices.protocols import CellDevices
 from devices.sim.cameras import SimCamera
 from devices.sim.config import SimConfig
 from devices.sim.disturbance import FrameDisturbance
+from devices.sim.error_budget import ERROR_SOURCES, ErrorSource
 from devices.sim.faults import FaultSpec, parse_faults
 from devices.sim.glue import Glue, SimUvLamp, SimVacuum
 from devices.sim.ltmi import SimLtmi
@@ -23,7 +24,8 @@ from devices.sim.world import World
 
 # Child generators of the trial seed, spawned in this fixed order (append new ones at the end only, so
 # that existing streams, and thus existing trials, stay as they are).
-_STREAMS = ("trial", "stain_fault", "w1", "w4", "w5", "c1", "c2", "c3", "ltmi", "glue", "noise_bank")
+_STREAMS = ("trial", "stain_fault", "w1", "w4", "w5", "c1", "c2", "c3", "ltmi", "glue", "noise_bank",
+            *(f"errors_{source}" for source in ERROR_SOURCES))
 
 
 class SimCell:
@@ -46,6 +48,9 @@ class SimCell:
         self.faults = parse_faults(faults)
         root = np.random.Generator(np.random.PCG64(seed))
         rng = dict(zip(_STREAMS, root.spawn(len(_STREAMS)), strict=True))
+        # The paper world's sources: each draws its per-trial values from its own stream (devices.sim.error_budget).
+        self.error_rng: dict[ErrorSource, np.random.Generator] = {
+            source: rng[f"errors_{source}"] for source in ERROR_SOURCES}
         forced_stains = any(f.name == "stain" for f in self.faults)
         self.trial: Trial = draw_trial(config, rng["trial"], rng["stain_fault"], forced_stains)
         self.nominal: Preparation = preparation(config, self.trial)

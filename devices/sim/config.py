@@ -9,9 +9,11 @@ axis's own unit: mm for x, y, z and deg for theta_*.
 from __future__ import annotations
 
 import math
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from devices.sim.error_budget import ERROR_SOURCES, MAX_SEVERITY, ErrorBudget, ErrorSource
 
 _STRICT = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
@@ -423,6 +425,29 @@ class SimConfig(BaseModel):
     ltmi: LtmiConfig = Field(default_factory=LtmiConfig)
     glue: GlueConfig = Field(default_factory=GlueConfig)
     ball: BallSceneConfig = Field(default_factory=BallSceneConfig)
+    world: Literal["paper", "ideal"] = Field(
+        default="paper",
+        description="paper: the paper's error budget on (the tables of [sim.errors]); ideal: exact parts and "
+                    "edges, a quiet LTMI, rigid stages (to isolate the controller)",
+    )
+    severity: float = Field(
+        default=1.0, ge=0.0, le=MAX_SEVERITY,
+        description="every error source's magnitudes times this (paper world only): robustness as a curve",
+    )
+    error_sources: tuple[ErrorSource, ...] = Field(
+        default=ERROR_SOURCES, description="the paper world's sources switched on (cell budget: one at a time)"
+    )
+    errors: ErrorBudget = Field(default_factory=ErrorBudget)
+
+    def source_scale(self, source: ErrorSource) -> float:
+        """How strongly `source` acts: 0 in the ideal world or when it is switched off, else the severity."""
+        if self.world == "ideal" or source not in self.error_sources:
+            return 0.0
+        return self.severity
+
+    def error_table(self, source: ErrorSource) -> Any:
+        """`source`'s table with its magnitudes scaled by `source_scale` (all zero when it is off)."""
+        return getattr(self.errors, source).scaled(self.source_scale(source))
 
     @model_validator(mode="after")
     def _check_starts_within_limits(self) -> SimConfig:

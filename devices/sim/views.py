@@ -8,33 +8,21 @@ telecentric calibration, the calibration ball's.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
-from dataclasses import dataclass
-from typing import Literal
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
-from devices.sim.config import PartsConfig, SideCameraConfig, StainConfig, TopCameraConfig
+from devices.sim.config import PartsConfig, StainConfig, TopCameraConfig
+from devices.sim.frame_conditions import FrameConditions
 from devices.sim.geometry import Pose
 from devices.sim.render import (
     NoiseBank,
     finish,
     illumination_field,
-    paint_half_plane,
     paint_ring,
     paint_spot_on_ring,
 )
 from devices.sim.trial import Stain
-
-
-@dataclass(frozen=True)
-class FrameConditions:
-    """Per-frame disturbances: light level (multiplicative, 1 = nominal) and image offset (px)."""
-
-    light: float = 1.0
-    offset_px: tuple[float, float] = (0.0, 0.0)
 
 
 def defocus_sigma_px(cfg: TopCameraConfig, dz_um: float) -> float:
@@ -109,64 +97,7 @@ class TopView:
         return finish(img, self._illumination, self._noise.sample(rng, cfg.noise_sigma_levels))
 
 
-def camera_rotation(beta_deg: Sequence[float]) -> np.ndarray:
-    """R = Rz(beta_z) Ry(beta_y) Rx(beta_x) of a camera against W1, from (beta_x, beta_y, beta_z) in deg."""
-    bx, by, bz = beta_deg
-    matrix: np.ndarray = Rotation.from_euler("ZYX", [bz, by, bx], degrees=True).as_matrix()
-    return matrix
+# The side views live in devices.sim.side_view; re-exported here for the callers of this module.
+from devices.sim.side_view import SideView, camera_rotation  # noqa: E402
 
-
-class SideView:
-    """Renders C2 (front, optic axis along +y) or C3 (side, along +x) frames: B's silhouette.
-
-    B's edge is the trace of B's top-surface plane in the camera's mid-plane through B's top centre, so
-    its image angle from +u toward +v is atan(n'_x / n'_z) (C2) or atan(n'_y / n'_z) (C3), n' = R @ n_B.
-    """
-
-    def __init__(self, cfg: SideCameraConfig, kind: Literal["c2", "c3"], view_centre_mm: np.ndarray,
-                 parts: PartsConfig, noise: NoiseBank) -> None:
-        self._cfg, self._kind, self._parts, self._noise = cfg, kind, parts, noise
-        self._view_centre = np.asarray(view_centre_mm, dtype=float)
-        self.rotation = camera_rotation(cfg.beta_deg)
-        self._illumination = illumination_field(cfg.shape, cfg.illumination_gradient)
-
-    def project_px(self, point_mm: np.ndarray) -> tuple[float, float]:
-        """(u, v) px of a world point (mm), no offsets: q = R @ (p - view centre), u = uc + q_lateral / px,
-        v = vc - q_z / px, with q_lateral = q_x (C2) or q_y (C3)."""
-        cfg = self._cfg
-        rows, cols = cfg.shape
-        mm_per_px = cfg.um_per_px / 1000.0
-        q = self.rotation @ (np.asarray(point_mm, dtype=float) - self._view_centre)
-        lateral = q[0] if self._kind == "c2" else q[1]
-        u = (cols - 1) / 2.0 + lateral / mm_per_px
-        v = (rows - 1) / 2.0 - q[2] / mm_per_px
-        return float(u), float(v)
-
-    def edge_px_and_angle(self, b: Pose) -> tuple[float, float, float]:
-        """(u, v) of B's top centre and the edge angle (rad, from +u toward +v) in this view, no offsets."""
-        top = b.origin_mm + self._parts.b_counterbore_depth_mm * b.normal
-        u, v = self.project_px(top)
-        n = self.rotation @ b.normal
-        n_lateral = n[0] if self._kind == "c2" else n[1]
-        return u, v, math.atan(n_lateral / n[2])
-
-    def render(self, b: Pose, cond: FrameConditions, rng: np.random.Generator) -> np.ndarray:
-        """One (rows, cols) uint8 frame of B at pose `b`."""
-        cfg = self._cfg
-        u, v, angle = self.edge_px_and_angle(b)
-        img = np.full(cfg.shape, cfg.background_level * cond.light, dtype=np.float32)
-        paint_half_plane(img, u + cond.offset_px[0], v + cond.offset_px[1], angle, cfg.blur_sigma_px,
-                         cfg.body_level * cond.light)
-        return finish(img, self._illumination, self._noise.sample(rng, cfg.noise_sigma_levels))
-
-    def render_ball(self, centre_mm: np.ndarray, radius_mm: float, level: float, cond: FrameConditions,
-                    rng: np.random.Generator) -> np.ndarray:
-        """One frame of the calibration ball alone (B taken off): the orthographic silhouette of a sphere
-        is a disc of its radius about the projection of its centre, dark on the back-light."""
-        cfg = self._cfg
-        u, v = self.project_px(centre_mm)
-        radius_px = radius_mm * 1000.0 / cfg.um_per_px
-        img = np.full(cfg.shape, cfg.background_level * cond.light, dtype=np.float32)
-        paint_ring(img, u + cond.offset_px[0], v + cond.offset_px[1], radius_px, None, cfg.blur_sigma_px,
-                   level * cond.light)
-        return finish(img, self._illumination, self._noise.sample(rng, cfg.noise_sigma_levels))
+__all__ = ["FrameConditions", "SideView", "TopView", "camera_rotation", "defocus_sigma_px"]
