@@ -31,6 +31,10 @@ Um = Annotated[float, Field(ge=0.0, le=100.0)]
 """A small error magnitude, um (at most 0.1 mm: the parts are 30 um thick)."""
 
 Share = Annotated[float, Field(ge=0.0, le=1.0)]
+Hz = Annotated[float, Field(gt=0.0, le=1000.0)]
+"""A vibration frequency, Hz: up to 1 kHz (structural modes of a table and its stages)."""
+DecayS = Annotated[float, Field(gt=0.0, le=60.0)]
+"""A decay time constant, s: at most a minute."""
 
 
 def _ordered(pair: tuple[float, float], what: str) -> None:
@@ -216,24 +220,20 @@ class VibrationErrors(_Source):
     SCALED: ClassVar[tuple[str, ...]] = ("steady_um", "burst_um")
 
     steady_um: float = Field(default=0.15, ge=0.0, le=100.0, description="steady amplitude per body (rms)")
-    steady_hz: tuple[float, float] = (10.0, 60.0)
+    steady_hz: tuple[Hz, Hz] = (10.0, 60.0)
     """(min, max) frequency of the steady motion's components, Hz."""
     burst_per_min: float = Field(default=1.0, ge=0.0, le=600.0, description="mean rate of bursts")
     burst_um: tuple[Um, Um] = (0.3, 1.0)
     """(min, max) peak amplitude of a burst, um."""
-    burst_decay_s: tuple[float, float] = (0.5, 2.0)
+    burst_decay_s: tuple[DecayS, DecayS] = (0.5, 2.0)
     """(min, max) decay time constant of a burst, s."""
-    burst_hz: tuple[float, float] = (5.0, 20.0)
+    burst_hz: tuple[Hz, Hz] = (5.0, 20.0)
     """(min, max) frequency of a burst's motion, Hz."""
 
     @model_validator(mode="after")
     def _check(self) -> VibrationErrors:
         for name in ("steady_hz", "burst_um", "burst_decay_s", "burst_hz"):
             _ordered(getattr(self, name), name)
-        if self.steady_hz[0] <= 0.0 or self.burst_hz[0] <= 0.0 or self.burst_decay_s[0] <= 0.0:
-            raise ValueError("Expected positive vibration frequencies and decay times")
-        if self.steady_hz[1] > 1000.0 or self.burst_hz[1] > 1000.0 or self.burst_decay_s[1] > 60.0:
-            raise ValueError("Expected vibration frequencies <= 1000 Hz and decay times <= 60 s")
         return self
 
 
