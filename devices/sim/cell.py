@@ -15,6 +15,7 @@ from devices.sim.error_budget import ERROR_SOURCES, ErrorSource
 from devices.sim.faults import FaultSpec, parse_faults
 from devices.sim.glue import Glue, SimUvLamp, SimVacuum
 from devices.sim.ltmi import SimLtmi
+from devices.sim.part_tolerances import AsMadeParts, draw_parts
 from devices.sim.render import NoiseBank
 from devices.sim.stages import SimStage
 from devices.sim.trial import Preparation, Trial, draw_trial, preparation
@@ -62,7 +63,9 @@ class SimCell:
         self.w1 = SimStage("w1", config.w1.axes(), nominal.w1_start, clock, rng["w1"], before_command=sync)
         self.w4 = SimStage("w4", config.w4.axes(), nominal.w4_start, clock, rng["w4"], before_command=sync)
         self.w5 = SimStage("w5", config.w5.axes(), nominal.w5_start, clock, rng["w5"], before_command=sync)
-        self.world = World(config, self.trial, self.w4, self.w5, clock)
+        self.as_made: AsMadeParts = draw_parts(config.parts, config.error_table("parts"), self.error_rng["parts"],
+                                               config.source_scale("parts"))
+        self.world = World(config, self.trial, self.w4, self.w5, clock, self.as_made)
         self.w4.add_guard(self.world.w4_guard)
         self.glue = Glue(config.glue, self.world)
         self.uv = SimUvLamp(self.glue, self.world, clock)
@@ -75,9 +78,9 @@ class SimCell:
                 banks[shape] = NoiseBank(rng["noise_bank"], shape)  # one bank per frame size, shared
         view_centre = np.asarray(config.placement.b_nominal_floor_center_mm, dtype=float)
         view_centre = view_centre + np.array([0.0, 0.0, config.parts.b_counterbore_depth_mm])
-        self._top = TopView(config.c1, config.parts, config.stains, banks[config.c1.shape])
-        self._front = SideView(config.c2, "c2", view_centre, config.parts, banks[config.c2.shape])
-        self._side = SideView(config.c3, "c3", view_centre, config.parts, banks[config.c3.shape])
+        self._top = TopView(config.c1, self.as_made.parts, config.stains, banks[config.c1.shape])
+        self._front = SideView(config.c2, "c2", view_centre, self.as_made.parts, banks[config.c2.shape])
+        self._side = SideView(config.c3, "c3", view_centre, self.as_made.parts, banks[config.c3.shape])
         cameras = ("c1", "c2", "c3")
         self._disturbance = {name: FrameDisturbance(config.disturbances, rng[name]) for name in cameras}
         self._camera_rng = {name: rng[name] for name in cameras}

@@ -20,6 +20,7 @@ from devices.clock import NS_PER_S, Clock
 from devices.protocols import InterlockError
 from devices.sim.config import SimConfig
 from devices.sim.geometry import Annulus, Pose, circle_points, rot_axis, rot_xyz, unit, vertical_hit
+from devices.sim.part_tolerances import AsMadeParts, nominal_parts
 from devices.sim.stages import SimStage
 from devices.sim.trial import Trial
 
@@ -46,15 +47,18 @@ class _Scheduled:
 class World:
     """A's and B's poses, contacts and attachments. World frame = W1's, mm."""
 
-    def __init__(self, cfg: SimConfig, trial: Trial, w4: SimStage, w5: SimStage, clock: Clock) -> None:
+    def __init__(self, cfg: SimConfig, trial: Trial, w4: SimStage, w5: SimStage, clock: Clock,
+                 as_made: AsMadeParts | None = None) -> None:
         self._cfg = cfg
-        self._parts = cfg.parts
+        # The parts as made (the `parts` error source): their true sizes, A's bow and seat, the faces' roughness.
+        self.as_made = as_made if as_made is not None else nominal_parts(cfg.parts)
+        self._parts = self.as_made.parts
         self._w4, self._w5, self._clock = w4, w5, clock
         m = cfg.machine
         self._m_w4 = rot_xyz(m.w4_axes_rotation_deg)
         self._w4_start = np.asarray(m.w4_start_mm, dtype=float)
         self._a_start = np.asarray(trial.a_lower_center_mm, dtype=float)
-        self._a_rotation = np.asarray(trial.a_rotation, dtype=float)
+        self._a_rotation = self.as_made.seat_rotation @ np.asarray(trial.a_rotation, dtype=float)
         self._a_slip_mm = np.zeros(3)  # A's displacement on the sucker from contacts (world)
         self._a_on_b: Pose | None = None  # A's pose in B's frame once it no longer follows W4
         self.released_uncured = False
@@ -118,6 +122,18 @@ class World:
         return float(np.dot(b.normal, a.origin_mm - b.origin_mm)) * 1000.0
 
     # --- what sensors see ---
+    def surfaces(self) -> list[tuple[str, Pose, Annulus]]:
+        """The faces the LTMI can see, (name, the part's pose now, the face), in the order surface_under
+        takes them: A's upper face, B's counterbore floor, B's top."""
+        a, b = self.a_pose(), self.b_pose()
+        return [(self._a_upper.name, a, self._a_upper), (self._b_floor.name, b, self._b_floor),
+                (self._b_top.name, b, self._b_top)]
+
+    def surface_offset_um(self, surface: str, local_xy_mm: np.ndarray) -> np.ndarray:
+        """Height (um) of face `surface` above its plane at its local points (n, 2) mm: A's bow and each
+        face's roughness (the `parts` error source; zeros in the ideal world)."""
+        return self.as_made.surface_offset_um(surface, local_xy_mm)
+
     def surface_under(self, x_mm: float, y_mm: float) -> tuple[float, str, np.ndarray] | None:
         """The topmost surface on a vertical line at (x, y): (world z mm, name, local point), or None."""
         a, b = self.a_pose(), self.b_pose()
