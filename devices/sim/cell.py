@@ -17,6 +17,7 @@ from devices.sim.glue import Glue, SimUvLamp, SimVacuum
 from devices.sim.ltmi import SimLtmi
 from devices.sim.part_tolerances import AsMadeParts, draw_parts
 from devices.sim.render import NoiseBank
+from devices.sim.side_edge import draw_side_edge
 from devices.sim.stages import SimStage
 from devices.sim.trial import Preparation, Trial, draw_trial, preparation
 from devices.sim.truth import assembly_truth, state_truth
@@ -79,8 +80,14 @@ class SimCell:
         view_centre = np.asarray(config.placement.b_nominal_floor_center_mm, dtype=float)
         view_centre = view_centre + np.array([0.0, 0.0, config.parts.b_counterbore_depth_mm])
         self._top = TopView(config.c1, self.as_made.parts, config.stains, banks[config.c1.shape])
-        self._front = SideView(config.c2, "c2", view_centre, self.as_made.parts, banks[config.c2.shape])
-        self._side = SideView(config.c3, "c3", view_centre, self.as_made.parts, banks[config.c3.shape])
+        # B's rim as made and the side lenses' defocus (paper world): one B, so both views share the draws.
+        side_edge = (draw_side_edge(config.parts.b_outer_radius_mm, config.error_table("side_views"),
+                                    self.error_rng["side_views"])
+                     if config.source_scale("side_views") > 0.0 else None)
+        self._front = SideView(config.c2, "c2", view_centre, self.as_made.parts, banks[config.c2.shape],
+                               side_edge)
+        self._side = SideView(config.c3, "c3", view_centre, self.as_made.parts, banks[config.c3.shape],
+                              side_edge)
         cameras = ("c1", "c2", "c3")
         self._disturbance = {name: FrameDisturbance(config.disturbances, rng[name]) for name in cameras}
         self._camera_rng = {name: rng[name] for name in cameras}

@@ -1,6 +1,9 @@
 """What the front (C2) and side (C3) cameras see: B's back-lit silhouette, or the calibration ball's.
 
-C2 and C3 are fixed, rotated by their true (paper-calibrated) angles against W1, orthographic.
+C2 and C3 are fixed, rotated by their true (paper-calibrated) angles against W1, orthographic. In the ideal
+world B's edge is a perfect endless straight edge; with the paper world's side-view errors (a SideEdge from
+devices.sim.side_edge) it is the silhouette of B's true rim: curved by a tilt toward the camera, with
+chamfer, burrs and roughness, each column blurred by the defocus of the rim point that forms it.
 """
 
 from __future__ import annotations
@@ -16,6 +19,7 @@ from devices.sim.config import PartsConfig, SideCameraConfig
 from devices.sim.frame_conditions import FrameConditions
 from devices.sim.geometry import Pose
 from devices.sim.render import NoiseBank, finish, illumination_field, paint_half_plane, paint_ring
+from devices.sim.side_edge import EdgeProfile, SideEdge, edge_profile, paint_edge
 
 
 def camera_rotation(beta_deg: Sequence[float]) -> np.ndarray:
@@ -30,11 +34,13 @@ class SideView:
 
     B's edge is the trace of B's top-surface plane in the camera's mid-plane through B's top centre, so
     its image angle from +u toward +v is atan(n'_x / n'_z) (C2) or atan(n'_y / n'_z) (C3), n' = R @ n_B.
+    That is the true edge angle in both worlds; with `edge` (the paper world's side-view errors, drawn per
+    trial) the frame shows B's rim as made instead of the ideal straight edge.
     """
 
     def __init__(self, cfg: SideCameraConfig, kind: Literal["c2", "c3"], view_centre_mm: np.ndarray,
-                 parts: PartsConfig, noise: NoiseBank) -> None:
-        self._cfg, self._kind, self._parts, self._noise = cfg, kind, parts, noise
+                 parts: PartsConfig, noise: NoiseBank, edge: SideEdge | None = None) -> None:
+        self._cfg, self._kind, self._parts, self._noise, self._edge = cfg, kind, parts, noise, edge
         self._view_centre = np.asarray(view_centre_mm, dtype=float)
         self.rotation = camera_rotation(cfg.beta_deg)
         self._illumination = illumination_field(cfg.shape, cfg.illumination_gradient)
@@ -59,13 +65,30 @@ class SideView:
         n_lateral = n[0] if self._kind == "c2" else n[1]
         return u, v, math.atan(n_lateral / n[2])
 
+    def edge_profile(self, b: Pose, offset_px: tuple[float, float] = (0.0, 0.0)) -> EdgeProfile:
+        """B's silhouette edge per column (rows, blur, depth of the rim point) with the paper world's rim.
+
+        Raises ValueError without one (the ideal world's edge is the straight one of `edge_px_and_angle`).
+        """
+        if self._edge is None:
+            raise ValueError("This view has no side-view errors: its edge is the ideal straight one")
+        cfg = self._cfg
+        top = b.origin_mm + self._parts.b_counterbore_depth_mm * b.normal
+        radius_mm = self._parts.b_outer_radius_mm - self._edge.rim.chamfer_mm
+        return edge_profile(self._edge, radius_mm, self.rotation @ b.rotation,
+                            self.rotation @ (top - self._view_centre), 0 if self._kind == "c2" else 1,
+                            cfg.shape, cfg.um_per_px, offset_px, cfg.blur_sigma_px)
+
     def render(self, b: Pose, cond: FrameConditions, rng: np.random.Generator) -> np.ndarray:
         """One (rows, cols) uint8 frame of B at pose `b`."""
         cfg = self._cfg
-        u, v, angle = self.edge_px_and_angle(b)
         img = np.full(cfg.shape, cfg.background_level * cond.light, dtype=np.float32)
-        paint_half_plane(img, u + cond.offset_px[0], v + cond.offset_px[1], angle, cfg.blur_sigma_px,
-                         cfg.body_level * cond.light)
+        if self._edge is None:
+            u, v, angle = self.edge_px_and_angle(b)
+            paint_half_plane(img, u + cond.offset_px[0], v + cond.offset_px[1], angle, cfg.blur_sigma_px,
+                             cfg.body_level * cond.light)
+        else:
+            paint_edge(img, self.edge_profile(b, cond.offset_px), cfg.body_level * cond.light)
         return finish(img, self._illumination, self._noise.sample(rng, cfg.noise_sigma_levels))
 
     def render_ball(self, centre_mm: np.ndarray, radius_mm: float, level: float, cond: FrameConditions,
