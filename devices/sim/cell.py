@@ -72,7 +72,7 @@ class SimCell:
         self.uv = SimUvLamp(self.glue, self.world, clock)
         self.vacuum = SimVacuum(config.glue, self.glue, self.world, rng["glue"])
         self.ltmi = SimLtmi(config.ltmi, clock, rng["ltmi"], self.trial.ltmi_bias_um, self.w1, self.world,
-                            self.trial.stains)
+                            self.trial.stains, errors=SimLtmi.paper_errors(config, self.error_rng["ltmi"]))
         banks: dict[tuple[int, int], NoiseBank] = {}
         for shape in (config.c1.shape, config.c2.shape, config.c3.shape):
             if shape not in banks:
