@@ -20,6 +20,6 @@ def calibrate_simulated_cell(config: CellConfig, seed: int,
     say = (lambda text: progress(f"calibrate: {text}\n")) if progress else None
     from cell.telecentric_routine import calibrate_views
 
-    beta_c2, beta_c3 = calibrate_views(sim, clock, progress=say)
-    return calibrate_cell(sim.devices, clock, preparation_of(sim), config.process, beta_c2, beta_c3,
+    views = calibrate_views(sim, clock, progress=say)
+    return calibrate_cell(sim.devices, clock, preparation_of(sim), config.process, views,
                           source=f"cell calibrate on the simulated cell, session seed {seed}", progress=say)

@@ -13,6 +13,12 @@ rotation by 90 deg), world points p'' = P p and image points (u, -v), the model 
 N = P R P^T, a rotation near the identity (rows 0 and 1 of P R are R[0], R[2] for C2 and R[1], R[2] for
 C3), which the solver fits from its usual start; then R = P^T N P and (beta_x, beta_y, beta_z) of
 R = Rz(beta_z) Ry(beta_y) Rx(beta_x) follow. The principal point (uc, vc) goes into (p_x, p_y) as well.
+
+Pixel size. Eq (13) needs the magnification k (px/mm) known. It is measured on the same scene first: an
+orthographic view maps world points affinely, image = A p + t, and A's two rows are k times two orthonormal
+rows of R, so k is their common length, from a linear least-squares fit of the known W1 positions (W1
+carries the ball) against the ball's image positions. The views' design pixel size
+(cell.design_values.SIDE_VIEW_DESIGN_UM_PER_PX) only sizes the search for the ball's silhouette.
 """
 
 from __future__ import annotations
@@ -26,6 +32,7 @@ from typing import Literal
 
 import numpy as np
 
+from cell.design_values import PIXEL_DESIGN_TOLERANCE, SIDE_VIEW_DESIGN_UM_PER_PX
 from cell.procedures import grab, move
 from devices.clock import Clock
 from devices.sim import SimCell
@@ -61,20 +68,33 @@ class BallCalibrationSteps:
     w1_centre_mm: the W1 position at which the ball is mounted to sit near the middle of the common field
     of C2 and C3 (W1's nominal start over A; devices.sim.config.BallSceneConfig documents the same).
     The grid is `levels` points per axis over +-`half_span_mm` about it (27 for 3: not coplanar).
-    ball_radius_mm and um_per_px: the ball's nominal radius and the side views' pixel size (k = 1000 /
-    um_per_px px/mm). approach_mm: every point is approached from this far below on all three axes, so
+    ball_radius_mm and design_um_per_px: the ball's nominal radius and the side views' design pixel size,
+    which only size the search for the ball's silhouette (each view's pixel size is measured, see
+    `view_pixel_um`). approach_mm: every point is approached from this far below on all three axes, so
     each axis lands afresh (independent repeatability errors, one approach direction) at every point.
-    max_rms_px: a fit with a larger RMS image residual is refused.
+    max_rms_px: a fit with a larger RMS image residual is refused. max_anisotropy: a view whose two image
+    axes' scales differ (or whose axes are skewed) by more than this share is refused (not orthographic).
     """
 
     w1_centre_mm: tuple[float, float, float] = (3.0, 2.0, 1.53)
     half_span_mm: float = 0.5
     levels: int = 3
     ball_radius_mm: float = 0.15
-    um_per_px: float = 2.5
+    design_um_per_px: float = SIDE_VIEW_DESIGN_UM_PER_PX
     approach_mm: float = 0.05
     max_rms_px: float = 0.5
+    max_anisotropy: float = 0.01
     min_points: int = 12
+
+
+@dataclass(frozen=True)
+class SideViewCalibration:
+    """What the ball scene measured: each view's rotation against W1 (deg, eq 12) and pixel size (um/px)."""
+
+    beta_c2_deg: Beta
+    beta_c3_deg: Beta
+    c2_um_per_px: float
+    c3_um_per_px: float
 
 
 def grid_targets(steps: BallCalibrationSteps) -> list[dict[str, float]]:
@@ -101,6 +121,22 @@ def solve_view(view: View, world_mm: np.ndarray, image_px: np.ndarray,
     return angles_from_rotation_deg(R), fit
 
 
+def view_pixel_um(world_mm: np.ndarray, image_px: np.ndarray) -> tuple[float, float]:
+    """(um per px, anisotropy) of an orthographic view from world points (m, 3) mm and their image points
+    (m, 2) px: the affine fit image = A p + t, k = the rms length of A's rows (px/mm). The anisotropy is the
+    larger of the rows' relative length difference and their skew (|cos| of the angle between them): both 0
+    for a telecentric view with square pixels."""
+    world = np.asarray(world_mm, dtype=float)
+    design = np.column_stack([world, np.ones(len(world))])
+    coef, *_ = np.linalg.lstsq(design, np.asarray(image_px, dtype=float), rcond=None)
+    rows = coef[:3].T  # (2, 3): px per mm of each image axis
+    lengths = np.linalg.norm(rows, axis=1)
+    k_px_per_mm = float(np.sqrt(np.mean(lengths ** 2)))
+    anisotropy = max(abs(lengths[0] - lengths[1]) / k_px_per_mm,
+                     abs(float(rows[0] @ rows[1])) / float(lengths[0] * lengths[1]))
+    return 1000.0 / k_px_per_mm, float(anisotropy)
+
+
 def measure_ball_px(image: np.ndarray, radius_px: float) -> tuple[float, float]:
     """(u, v) px of the ball's silhouette centre."""
     fit = circles.measure_circle(image, (0.85 * radius_px, 1.15 * radius_px), polarity="dark_inside")
@@ -108,8 +144,9 @@ def measure_ball_px(image: np.ndarray, radius_px: float) -> tuple[float, float]:
 
 
 def calibrate_views(sim: SimCell, clock: Clock, progress: Callable[[str], object] | None = None,
-                    steps: BallCalibrationSteps | None = None) -> tuple[Beta, Beta]:
-    """(beta_c2_deg, beta_c3_deg) measured on the ball scene; W1 is back where it was, the scene off."""
+                    steps: BallCalibrationSteps | None = None) -> SideViewCalibration:
+    """C2's and C3's rotations and pixel sizes measured on the ball scene; W1 is back where it was, the scene
+    off."""
     steps = steps or BallCalibrationSteps()
 
     def say(text: str) -> None:
@@ -119,8 +156,7 @@ def calibrate_views(sim: SimCell, clock: Clock, progress: Callable[[str], object
 
     devices = sim.devices
     targets = grid_targets(steps)
-    radius_px = steps.ball_radius_mm * 1000.0 / steps.um_per_px
-    k_px_per_mm = 1000.0 / steps.um_per_px
+    radius_px = steps.ball_radius_mm * 1000.0 / steps.design_um_per_px
     say(f"front/side view rotations: calibration ball at {len(targets)} W1 positions "
         f"(+-{steps.half_span_mm:g} mm about {steps.w1_centre_mm})")
     start = devices.w1.position()
@@ -145,16 +181,31 @@ def calibrate_views(sim: SimCell, clock: Clock, progress: Callable[[str], object
     finally:
         sim.enable_ball_scene(False)
     betas: dict[View, Beta] = {}
+    pixels_um: dict[View, float] = {}
     for view in VIEWS:
         m = len(world[view])
         if m < steps.min_points:
             raise BallCalibrationError(
                 "too_few_ball_points", f"{view} found the ball at {m} positions, need {steps.min_points}")
-        beta, fit = solve_view(view, np.array(world[view]), np.array(image[view]), k_px_per_mm)
+        pixel_um = _measured_pixel_um(view, np.array(world[view]), np.array(image[view]), steps)
+        beta, fit = solve_view(view, np.array(world[view]), np.array(image[view]), 1000.0 / pixel_um)
         if not (fit.rms_px <= steps.max_rms_px and all(math.isfinite(b) for b in beta)):
             raise BallCalibrationError(
                 "poor_fit", f"{view}: RMS image residual {fit.rms_px:.3f} px > {steps.max_rms_px} px")
-        betas[view] = beta
-        say(f"  {view}: beta = ({beta[0]:.3f}, {beta[1]:.3f}, {beta[2]:.3f}) deg from {m} points, "
-            f"RMS residual {fit.rms_px:.3f} px, {fit.iterations} LM steps")
-    return betas["c2"], betas["c3"]
+        betas[view], pixels_um[view] = beta, pixel_um
+        say(f"  {view}: {pixel_um:.4f} um/px, beta = ({beta[0]:.3f}, {beta[1]:.3f}, {beta[2]:.3f}) deg from "
+            f"{m} points, RMS residual {fit.rms_px:.3f} px, {fit.iterations} LM steps")
+    return SideViewCalibration(betas["c2"], betas["c3"], pixels_um["c2"], pixels_um["c3"])
+
+
+def _measured_pixel_um(view: View, world: np.ndarray, image: np.ndarray, steps: BallCalibrationSteps) -> float:
+    """`view_pixel_um`, refused when the view is not orthographic or too far from its design value (the
+    ball's search, sized from the design value, could not have found the ball reliably)."""
+    pixel_um, anisotropy = view_pixel_um(world, image)
+    if not anisotropy <= steps.max_anisotropy:
+        raise BallCalibrationError(
+            "not_orthographic", f"{view}: image axes differ by {anisotropy:.4f} > {steps.max_anisotropy}")
+    if not abs(pixel_um / steps.design_um_per_px - 1.0) <= PIXEL_DESIGN_TOLERANCE:
+        raise BallCalibrationError(
+            "pixel_far_from_design", f"{view}: {pixel_um:.4f} um/px, design {steps.design_um_per_px} um/px")
+    return pixel_um

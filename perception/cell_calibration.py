@@ -52,7 +52,9 @@ class CellCalibration:
     ltmi_offset_mm: laser spot minus C1 optic axis, (dx, dy) in world x, y, mm (eqs 1-2).
     beta_c2_deg, beta_c3_deg: (beta_x, beta_y, beta_z) of C2 and C3 against W1, degrees (eq 12).
     J1: attitude Jacobian (eq 20), J2: centre Jacobian (eq 21), 2x2 each, dimensionless.
-    c1_um_per_px, c2_um_per_px, c3_um_per_px: pixel equivalents (delta) of the three cameras, um/px.
+    c1_um_per_px, c2_um_per_px, c3_um_per_px: pixel equivalents (delta) of the three cameras, um/px, as
+    measured (C1 by W1 moves against B's hole, C2 and C3 on the calibration-ball scene), not their design
+    values.
     source: where the numbers came from (e.g. "calibrate 2026-01-02 seed 7", "nominal").
 
     Lists are accepted and stored as tuples; every field is validated on construction.

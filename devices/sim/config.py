@@ -348,8 +348,13 @@ class LtmiConfig(BaseModel):
 
     model_config = _STRICT
 
-    offset_mm: tuple[OnW1Mm, OnW1Mm] = (-12.0, 3.0)
-    """True (dx, dy) of the laser spot from C1's optic axis, world mm (within +-100: both are on W1)."""
+    offset_mm: tuple[OnW1Mm, OnW1Mm] = (-12.26, 3.17)
+    """True (dx, dy) of the laser spot from C1's optic axis, world mm (within +-100: both are on W1).
+
+    As built, not as drawn: the mount's drawing says (-12.0, 3.0) (SPEC section 3: "about (-12.0, 3.0)"),
+    and the brackets, clamps and the lens's optic axis against its barrel leave a mounting error of a few
+    tenths of a mm (stated assumption), here 0.31 mm. The controller knows only the drawing
+    (cell.design_values) and calibrates the rest (the paper's preparation 1, (delta_x, delta_y))."""
     reading_time_s: float = Field(default=0.2, ge=1e-4, le=10.0, description="10 kHz to 0.1 Hz")
     noise_sigma_um: float = Field(default=0.3, ge=0.0, le=100.0)
     bias_max_um: float = Field(default=0.5, ge=0.0, le=100.0, description="per trial, uniform +-")

@@ -11,9 +11,11 @@ from cell.telecentric_routine import (
     VIEW_AXES,
     BallCalibrationError,
     BallCalibrationSteps,
+    SideViewCalibration,
     calibrate_views,
     grid_targets,
     solve_view,
+    view_pixel_um,
 )
 from devices.clock import SimClock
 from devices.sim import SimCell, SimConfig
@@ -63,18 +65,38 @@ def test_grid_is_three_dimensional_and_visits_every_point_once() -> None:
     assert np.abs(points - np.array(steps.w1_centre_mm)).max() == pytest.approx(0.5)
 
 
+@pytest.mark.parametrize("kind", ["c2", "c3"])
+@pytest.mark.parametrize("um_per_px", [2.2, 2.5, 2.8])
+def test_view_pixel_um_inverts_the_simulators_projection(kind: str, um_per_px: float) -> None:
+    view = SideView(SideCameraConfig(beta_deg=(0.92, 0.048, -1.13), um_per_px=um_per_px),
+                    kind,  # type: ignore[arg-type]
+                    np.array([0.0, 0.0, 0.06]), CFG.parts, NoiseBank(np.random.default_rng(0), (16, 16)))
+    world = np.array([[t["x"], t["y"], t["z"]] for t in grid_targets(BallCalibrationSteps())]) - [3.0, 2.0, 1.5]
+    image = np.array([view.project_px(p) for p in world])
+    got, anisotropy = view_pixel_um(world, image)
+    assert got == pytest.approx(um_per_px, rel=1e-12)
+    assert anisotropy < 1e-12
+
+
+def test_view_pixel_um_sees_non_square_pixels() -> None:
+    world = np.random.default_rng(2).uniform(-0.5, 0.5, (27, 3))
+    image = world[:, [0, 2]] * np.array([400.0, -404.0]) + 600.0  # the v axis 1 % finer than the u axis
+    _, anisotropy = view_pixel_um(world, image)
+    assert anisotropy == pytest.approx(0.01, rel=0.01)
+
+
 @pytest.fixture(scope="module")
-def default_run() -> tuple[tuple, tuple, list[str], SimCell, dict[str, float]]:
+def default_run() -> tuple[tuple, tuple, list[str], SimCell, dict[str, float], SideViewCalibration]:
     clock = SimClock()
     sim = SimCell(CFG, 0, clock)
     start = sim.w1.position()
     lines: list[str] = []
-    b2, b3 = calibrate_views(sim, clock, progress=lines.append)
-    return b2, b3, lines, sim, start
+    views = calibrate_views(sim, clock, progress=lines.append)
+    return views.beta_c2_deg, views.beta_c3_deg, lines, sim, start, views
 
 
 def test_recovers_the_true_rotations_on_the_default_sim(default_run) -> None:
-    b2, b3, lines, _, _ = default_run
+    b2, b3, lines, *_ = default_run
     assert b2 == pytest.approx(CFG.c2.beta_deg, abs=TOL_DEG)
     assert b3 == pytest.approx(CFG.c3.beta_deg, abs=TOL_DEG)
     assert any("27 W1 positions" in line for line in lines)
@@ -82,25 +104,54 @@ def test_recovers_the_true_rotations_on_the_default_sim(default_run) -> None:
     assert any(line.strip().startswith("c3: beta") for line in lines)
 
 
+def test_measures_the_views_pixel_sizes_on_the_default_sim(default_run) -> None:
+    *_, views = default_run
+    assert views.c2_um_per_px == pytest.approx(CFG.c2.um_per_px, rel=1e-3)
+    assert views.c3_um_per_px == pytest.approx(CFG.c3.um_per_px, rel=1e-3)
+
+
+@pytest.mark.parametrize(("c2_um_per_px", "c3_um_per_px"), [(2.3, 2.7), (2.7, 2.3)])
+def test_pixel_sizes_off_their_design_value_are_measured(c2_um_per_px: float, c3_um_per_px: float) -> None:
+    config = SimConfig.model_validate({"world": "ideal", "c2": {"um_per_px": c2_um_per_px},
+                                       "c3": {"um_per_px": c3_um_per_px, "beta_deg": CFG.c3.beta_deg}})
+    clock = SimClock()
+    views = calibrate_views(SimCell(config, 4, clock), clock)
+    assert BallCalibrationSteps().design_um_per_px == 2.5  # the routine started from the design value
+    assert views.c2_um_per_px == pytest.approx(c2_um_per_px, rel=1e-3)
+    assert views.c3_um_per_px == pytest.approx(c3_um_per_px, rel=1e-3)
+    assert views.beta_c2_deg == pytest.approx(CFG.c2.beta_deg, abs=TOL_DEG)
+    assert views.beta_c3_deg == pytest.approx(CFG.c3.beta_deg, abs=TOL_DEG)
+
+
+def test_a_pixel_size_far_from_its_design_value_is_refused() -> None:
+    config = SimConfig.model_validate({"world": "ideal"})
+    clock = SimClock()
+    with pytest.raises(BallCalibrationError) as caught:  # the cell's 2.5 um/px against a design of 2.9
+        calibrate_views(SimCell(config, 4, clock), clock, steps=BallCalibrationSteps(design_um_per_px=2.9))
+    assert caught.value.reason in ("pixel_far_from_design", "too_few_ball_points")
+
+
 def test_leaves_the_scene_off_and_w1_where_it_was(default_run) -> None:
-    _, _, _, sim, start = default_run
+    _, _, _, sim, start, _ = default_run
     assert not sim.ball_scene
     assert sim.w1.position() == pytest.approx(start, abs=1e-4)  # to the command resolution
 
 
 def test_shipped_calibration_holds_what_the_routine_measures(default_run) -> None:
-    b2, b3, *_ = default_run
+    b2, b3, *_, views = default_run
     shipped = json.loads(resources.files("cell").joinpath("data", "calibration_default.json").read_text())
     assert shipped["beta_c2_deg"] == pytest.approx(b2, abs=1e-6)
     assert shipped["beta_c3_deg"] == pytest.approx(b3, abs=1e-6)
+    assert shipped["c2_um_per_px"] == pytest.approx(views.c2_um_per_px, rel=1e-9)
+    assert shipped["c3_um_per_px"] == pytest.approx(views.c3_um_per_px, rel=1e-9)
 
 
 def test_unknown_mount_offset_is_absorbed() -> None:
     config = SimConfig.model_validate({"ball": {"mount_offset_mm": (-2.88, -2.09, -1.35)}})
     clock = SimClock()
-    b2, b3 = calibrate_views(SimCell(config, 1, clock), clock)
-    assert b2 == pytest.approx(CFG.c2.beta_deg, abs=TOL_DEG)
-    assert b3 == pytest.approx(CFG.c3.beta_deg, abs=TOL_DEG)
+    views = calibrate_views(SimCell(config, 1, clock), clock)
+    assert views.beta_c2_deg == pytest.approx(CFG.c2.beta_deg, abs=TOL_DEG)
+    assert views.beta_c3_deg == pytest.approx(CFG.c3.beta_deg, abs=TOL_DEG)
 
 
 def test_no_ball_in_view_fails_and_switches_the_scene_off() -> None:
