@@ -57,7 +57,7 @@ def _finite(obj: Any) -> Any:
 
 MAX_SEED = 2**32 - 1  # numpy's SeedSequence of one 32-bit word; a negative seed is refused by numpy
 MAX_RUN_TIME_S = 7200.0  # as cell.config's: the longest run time limit (an assembly takes about 300 s)
-MAX_TRIALS, MAX_WORKERS = 100_000, 256
+MAX_TRIALS, MAX_WORKERS, MAX_BUDGET_TRIALS = 100_000, 256, 10_000
 MAX_TICK = 10**40 - 1  # --at-tick names a tick of a log, whatever the log holds (a foreign log's numbers
 # too: Python's ints do not overflow); only its 40 digits are bounded
 
@@ -92,6 +92,38 @@ def _workers(text: str) -> int:
     return _bounded_int(text, 1, MAX_WORKERS)
 
 
+MAX_SEVERITY = 5.0  # as devices.sim.error_budget's: five times the paper's error budget
+
+
+def _severity(text: str) -> float:
+    """`--severity K`: every error source of the paper world times K, a finite number in [0, 5]."""
+    try:
+        value = float(text) if len(text) <= 40 else math.nan
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and 0.0 <= value <= MAX_SEVERITY):
+        raise argparse.ArgumentTypeError(f"expected a severity in [0, {MAX_SEVERITY:g}], got {_shown_arg(text)}")
+    return value
+
+
+def _budget_trials(text: str) -> int:
+    """`cell budget --trials`: 1 to 10,000 trials per row (the budget runs 9 rows and the sensors)."""
+    return _bounded_int(text, 1, MAX_BUDGET_TRIALS)
+
+
+def _with_run_options(config: Any, profile: str | None, severity: float | None) -> Any:
+    """`config` with `--profile` and `--severity` applied (the logged config holds them, so replay and rerun
+    see what ran)."""
+    from cell.config import with_overrides
+
+    overrides: dict[str, Any] = {}
+    if profile:
+        overrides["run.profile"] = profile
+    if severity is not None:
+        overrides["sim.severity"] = severity
+    return with_overrides(config, overrides) if overrides else config
+
+
 def _tick(text: str) -> int:
     """`--at-tick`: a tick number, >= 0."""
     return _bounded_int(text, 0, MAX_TICK)
@@ -122,14 +154,11 @@ def _pause_spec(text: str) -> tuple[float, float]:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from cell.config import with_overrides
     from cell.runner import Run
     from devices.sim.faults import parse_fault
     from perception.calibration import CalibrationError
 
-    config = load_config(args.config)
-    if args.profile:  # the logged config (metadata) holds it, so replay and rerun see the profile run
-        config = with_overrides(config, {"run.profile": args.profile})
+    config = _with_run_options(load_config(args.config), args.profile, args.severity)
     try:
         faults = [spec for spec in args.fault if parse_fault(spec)]
     except ValueError as error:
@@ -379,7 +408,6 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
     from cell.campaign_report import TrialLog, open_folder, plan_record, print_summary, progress_bar, write_outputs
     from cell.campaign_stats import campaign_summary
     from cell.campaign_stop import StopRequest, is_complete
-    from cell.config import with_overrides
     from devices.sim.faults import parse_fault
 
     # SIGINT, SIGTERM, SIGHUP from here on: no trial starts, those in flight end in their safe stop, then the
@@ -393,9 +421,7 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
                 raise CampaignError(f"--workers must be at least 1, got {args.workers}")
             faults = [spec for spec in args.fault if parse_fault(spec)]
             sweeps = [parse_sweep(text) for text in args.sweep]
-            config = load_config(args.config)
-            if args.profile is not None:
-                config = with_overrides(config, {"run.profile": args.profile})
+            config = _with_run_options(load_config(args.config), args.profile, args.severity)
             out = Path(args.out) if args.out else Path("runs") / f"campaign-{args.seed}"
             specs = plan_campaign(config, args.seed, args.trials, out, sweeps=sweeps, faults=faults)
             if args.engine == "dask":
@@ -434,6 +460,7 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
                                                   or not all(is_complete(r) for r in run.results))
             run.stop_reason = stop.reason
             summary = campaign_summary(run, seed=args.seed, out=out, sweeps=sweeps, profile=config.run.profile)
+            summary = {**summary, "world": config.sim.world, "severity": config.sim.severity}
             summary = write_outputs(summary, run.results, out)
             folder.close()
             if args.json:
@@ -449,6 +476,58 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
         if run.interrupted:
             sys.stderr.write(f"cell: campaign interrupted ({stop.reason}); the summary covers the trials that finished"
                              f" ({len(run.results)} of {len(specs)}); --resume runs the others\n")
+            return EXIT_FAILED
+        return EXIT_OK
+
+
+def _cmd_budget(args: argparse.Namespace) -> int:
+    import tempfile
+
+    from cell.budget import budget_summary, plan_budget, run_budget
+    from cell.campaign_plan import CampaignError
+    from cell.campaign_stop import StopRequest
+    from devices.drivers.compose import parse_devices_config
+
+    # SIGINT, SIGTERM, SIGHUP from here on: no trial starts, those in flight end in their safe stop
+    stop = StopRequest()
+    with stop.installed():
+        try:
+            config = _with_run_options(load_config(args.config), args.profile, args.severity)
+            driver = parse_devices_config(config.devices).driver
+            if driver != "sim":
+                raise UsageError(f"the budget runs on the simulated cell only; the config drives {driver!r}")
+            out = None
+            if args.out is not None:
+                out = _check_output(args.out, "--out", folder=True, inputs=[args.config])
+                if out.is_dir() and any(out.iterdir()):  # the logs of another budget, or anything else
+                    raise UsageError(f"--out {_shown_path(out)}: is not empty; choose a new or empty folder")
+                out.mkdir(parents=True, exist_ok=True)
+        except (ConfigError, UsageError, CampaignError) as error:
+            raise UsageError(f"budget: {error}") from None
+        with tempfile.TemporaryDirectory(prefix="cell-budget-") as scratch:
+            folder = out if out is not None else Path(scratch)
+            specs = plan_budget(config, args.seed, args.trials, folder)
+            if args.json:
+                results, wall_s, interrupted = run_budget(specs, workers=args.workers, stop=stop)
+            else:
+                from cell.campaign_report import progress_bar
+
+                with progress_bar(len(specs)) as advance:
+                    results, wall_s, interrupted = run_budget(specs, workers=args.workers, on_result=advance,
+                                                              stop=stop)
+        summary = budget_summary(results, seed=args.seed, trials=args.trials, severity=config.sim.severity,
+                                 wall_time_s=wall_s, interrupted=interrupted)
+        if out is not None:
+            summary["out"] = str(out)
+            (out / "budget.json").write_text(json.dumps(summary, indent=2, default=str) + "\n", encoding="utf-8")
+        if args.json:
+            _print_json(summary)
+        else:
+            from cell.budget_report import print_budget
+
+            print_budget(summary)
+        if interrupted:
+            sys.stderr.write(f"cell: budget interrupted ({stop.reason}); the figures cover the trials that finished\n")
             return EXIT_FAILED
         return EXIT_OK
 
@@ -480,6 +559,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--realtime", action="store_true", help="pace the run at wall-clock speed")
     run.add_argument("--pause-at", action="append", default=[], type=_pause_spec, metavar="T:D",
                      help="pause at the first safe point after sim time T s, for D s (each <= 7200; repeatable)")
+    run.add_argument("--severity", type=_severity, metavar="K",
+                     help="every error source of the paper world times K, 0 to 5 (default: [sim] severity)")
     run.add_argument("--json", action="store_true", help="print one JSON object")
     run.set_defaults(func=_cmd_run)
 
@@ -522,12 +603,27 @@ def build_parser() -> argparse.ArgumentParser:
                           help="local process pool (default) or Dask (needs dask[distributed])")
     campaign.add_argument("--scheduler", metavar="ADDRESS",
                           help="with --engine dask: an existing scheduler (default: a local cluster)")
+    campaign.add_argument("--severity", type=_severity, metavar="K",
+                          help="every error source of the paper world times K, 0 to 5 (default: [sim] severity)")
     campaign.add_argument("--json", action="store_true", help="print the summary as one JSON object, no progress")
     campaign.add_argument("--resume", action="store_true",
                           help="continue the campaign in --out (same plan): run the trials not complete there")
     campaign.add_argument("--force", action="store_true",
                           help="delete the campaign outputs in --out first (refused if it holds other files)")
     campaign.set_defaults(func=_cmd_campaign)
+
+    budget = sub.add_parser("budget", help="the error budget: each error source alone, all together, the sensors")
+    budget.add_argument("--trials", type=_budget_trials, default=20, help="trials per row, 1 to 10000 (default 20)")
+    budget.add_argument("--seed", type=_seed, default=2026,
+                        help="budget seed, 0 to 2**32-1; the trial seeds derive from it (as a campaign's)")
+    budget.add_argument("--workers", type=_workers, help="worker processes, 1 to 256 (default: the cores)")
+    budget.add_argument("--config", help="TOML config file")
+    budget.add_argument("--profile", choices=("optimised", "paper"), help="run.profile of every trial")
+    budget.add_argument("--severity", type=_severity, metavar="K",
+                        help="every error source times K, 0 to 5 (default: [sim] severity)")
+    budget.add_argument("--out", help="an empty or new folder for the trials' logs and budget.json (default: no logs)")
+    budget.add_argument("--json", action="store_true", help="print the budget as one JSON object, no progress")
+    budget.set_defaults(func=_cmd_budget)
 
     tree = sub.add_parser("tree", help="print the assembly tree")
     tree.add_argument("--format", choices=("text", "dot"), default="text")
@@ -567,7 +663,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         args = parser.parse_args(argv)
     except SystemExit as exit_:
         return EXIT_USAGE if exit_.code not in (0, None) else EXIT_OK
-    if argv is None and args.command not in ("run", "campaign"):  # nothing there to stop safely
+    if argv is None and args.command not in ("run", "campaign", "budget"):  # nothing there to stop safely
         from cell.stop_signals import release_early
 
         release_early()

@@ -1,0 +1,164 @@
+"""The error budget's sensor rows: each sensor measured directly, as the cell measures, against the truth.
+
+The referee of `cell budget` (truth is allowed here, never in behaviors/). Per trial seed, on a fresh
+`SimCell` of the given config at its start pose:
+
+- B's attitude from the side views: one C2 and one C3 frame, each judged by the leaf that measures B's
+  attitude (`MeasureBAttitude.judge`: `perception.edges.measure_edge_angle`, phi = 90 - edge angle), against
+  B's true normal seen through each camera's TRUE rotation (`perception.attitude.view_attitudes_deg`, eqs
+  4-7): `b_attitude_error_deg`, one value per view (deg).
+- A's and B's centres from the top view: C1 placed over each by truth, focused by truth (W1 z on A's true
+  upper surface, on B's true counterbore floor), the frame judged by the leaves' circle fit
+  (`MeasureCircle.judge`, the radius windows of FindACentre / FindBCentre) and converted with the calibrated
+  pixel size and W1's reported position (`behaviors.geometry.top_px_to_world_mm`), against the true x-y of
+  the circle the camera sees (A's inner rim on its upper surface, B's hole on its floor): `a_center_error_um`,
+  `b_center_error_um` (um, the x-y distance). A fit the leaf would not trust is counted, not measured.
+- The LTMI: single readings at A's guide points P1..P3 and at B's floor and top reference points (where
+  the cell reads them, placed with the calibrated laser offset), each reading's error against the true
+  height of the surface under the spot's centre above C1's focal plane: `ltmi_error_um` (um, absolute).
+  When the simulated LTMI keeps its own `true_errors_um` (each reading's error against truth) those are used.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from behaviors.geometry import ltmi_w1_target_mm, top_px_to_world_mm
+from behaviors.measure import MeasureBAttitude, MeasureCircle
+from behaviors.params import ProcessParams
+from behaviors.stages import TOP_REFERENCE_MM
+from cell.calibration_store import load_calibration
+from cell.config import CellConfig
+from devices.clock import SimClock
+from devices.sim import SimCell
+from devices.sim.stages import SimStage
+from perception.attitude import guide_points_mm, view_attitudes_deg
+from perception.calibration import CellCalibration
+
+SENSOR_KEYS = ("ltmi_error_um", "b_attitude_error_deg", "a_center_error_um", "b_center_error_um")
+"""The sensors' error lists of one trial; `cell budget` reports each one's p95 as `<key>_p95`."""
+
+MOVE_POLL_S = 0.05  # sim time between checks that a W1 move has ended (as the leaves' tick period)
+
+
+def _wait_until_still(stage: SimStage, clock: SimClock, limit_s: float = 60.0) -> None:
+    waited = 0.0
+    while stage.is_moving() and waited < limit_s:
+        clock.advance(MOVE_POLL_S)
+        waited += MOVE_POLL_S
+
+
+def _move_w1(sim: SimCell, clock: SimClock, target: dict[str, float]) -> None:
+    sim.w1.move_to(target)
+    _wait_until_still(sim.w1, clock)
+
+
+def _grab(sim: SimCell, clock: SimClock, camera: str) -> np.ndarray:
+    cam = sim.camera(camera)
+    cam.trigger()
+    clock.advance(getattr(sim.config, camera).frame_time_s)
+    return cam.read_frame().image
+
+
+def _side_view_errors(sim: SimCell, clock: SimClock, cal: CellCalibration, process: ProcessParams) -> list[float]:
+    """|measured phi - true phi| of each side view (deg), B at its start pose."""
+    leaf = MeasureBAttitude("BudgetMeasureBAttitude")
+    images = {name: _grab(sim, clock, name) for name in ("c2", "c3")}
+    sim.world.sync()
+    normal = sim.world.b_pose().normal
+    # The cameras' TRUE rotations (what the simulator renders with), not the calibrated ones.
+    true_phi = view_attitudes_deg(normal, sim._front.rotation, sim._side.rotation)
+    errors = []
+    for name, truth_deg in zip(("c2", "c3"), true_phi, strict=True):
+        judgement = leaf.judge(images[name], cal, process)
+        if judgement.ok:
+            errors.append(abs(float(judgement.result["phi_deg"]) - truth_deg))
+    return errors
+
+
+def _a_upper_centre_mm(sim: SimCell) -> np.ndarray:
+    """A's inner rim on its upper surface (what the top view sees), world mm."""
+    a = sim.world.a_pose()
+    as_made = getattr(sim.world, "as_made", None)
+    thickness_mm = as_made.parts.a_thickness_mm if as_made is not None else sim.config.parts.a_thickness_mm
+    centre: np.ndarray = a.origin_mm + thickness_mm * a.normal
+    return centre
+
+
+def _centre_error_um(sim: SimCell, clock: SimClock, cal: CellCalibration, process: ProcessParams,
+                     truth_mm: np.ndarray, radius_mm: tuple[float, float]) -> float | None:
+    """C1 over `truth_mm` by truth, in focus on it; the leaves' circle fit; the x-y error (um) or None."""
+    _move_w1(sim, clock, {"x": float(truth_mm[0]), "y": float(truth_mm[1]), "z": float(truth_mm[2])})
+    image = _grab(sim, clock, "c1")
+    leaf = MeasureCircle("BudgetMeasureCircle", "budget/frame", radius_mm, "budget/px", "budget/mm")
+    judgement = leaf.judge(image, cal, process)
+    if not judgement.ok:
+        return None
+    centre = tuple(judgement.result["center_px"])
+    x_mm, y_mm = top_px_to_world_mm((centre[0], centre[1]), sim.w1.position(), image.shape, cal)
+    sim.world.sync()
+    return math.hypot(x_mm - float(truth_mm[0]), y_mm - float(truth_mm[1])) * 1000.0
+
+
+def _ltmi_errors(sim: SimCell, clock: SimClock, cal: CellCalibration, process: ProcessParams,
+                 a_centre_mm: np.ndarray, b_centre_mm: np.ndarray) -> list[float]:
+    """Single readings where the cell reads: A's P1..P3, B's floor point and B's top reference (um)."""
+    a_points = guide_points_mm((float(a_centre_mm[0]), float(a_centre_mm[1])), process.guide_distance_mm)
+    b_floor = guide_points_mm((float(b_centre_mm[0]), float(b_centre_mm[1])), process.depth_guide_distance_mm)[1]
+    angle = math.radians(90.0)
+    b_top = (float(b_centre_mm[0] + TOP_REFERENCE_MM * math.cos(angle)),
+             float(b_centre_mm[1] + TOP_REFERENCE_MM * math.sin(angle)))
+    spots = [(float(p[0]), float(p[1]), float(a_centre_mm[2])) for p in a_points]
+    spots += [(float(b_floor[0]), float(b_floor[1]), float(b_centre_mm[2])),
+              (b_top[0], b_top[1], float(b_centre_mm[2]))]
+    own = getattr(sim.ltmi, "true_errors_um", None)
+    kept_before = len(own) if isinstance(own, list) else 0
+    errors: list[float] = []
+    for x_mm, y_mm, z_mm in spots:
+        w1_x, w1_y = ltmi_w1_target_mm((x_mm, y_mm), cal)
+        _move_w1(sim, clock, {"x": w1_x, "y": w1_y, "z": z_mm})  # the surface near the middle of the range
+        sim.ltmi.trigger()
+        clock.advance(sim.config.ltmi.reading_time_s)
+        reading = sim.ltmi.read()
+        if reading.height_mm is None:
+            continue
+        sim.world.sync()
+        spot_x, spot_y = sim.ltmi.spot_mm()
+        hit = sim.world.surface_under(spot_x, spot_y)
+        if hit is None:
+            continue
+        true_height_mm = hit[0] - sim.w1.true_position()["z"]
+        errors.append(abs(reading.height_mm - true_height_mm) * 1000.0)
+    own = getattr(sim.ltmi, "true_errors_um", None)
+    if isinstance(own, list):  # the simulated LTMI's own record of each reading's error
+        return [abs(float(e)) for e in own[kept_before:] if e is not None and math.isfinite(float(e))]
+    return errors
+
+
+def measure_sensors(config: CellConfig, seed: int) -> dict[str, Any]:
+    """One trial seed's sensor errors against truth: `{<SENSOR_KEYS>: [values], "rejected": {...}}`.
+
+    A sensor whose measurement the cell would not trust (a fit refused, no reading) adds no value; the
+    counts of those are in "rejected"."""
+    clock = SimClock()
+    sim = SimCell(config.sim, seed, clock)
+    process = config.process
+    cal = load_calibration(config.run.calibration_file)
+    attitude = _side_view_errors(sim, clock, cal, process)
+    a_truth = _a_upper_centre_mm(sim)
+    r_in, r_hole = process.a_inner_radius_mm, process.b_hole_radius_mm
+    a_err = _centre_error_um(sim, clock, cal, process, a_truth, (0.85 * r_in, 1.15 * r_in))
+    b_truth = np.asarray(sim.world.b_pose().origin_mm, dtype=float)
+    b_err = _centre_error_um(sim, clock, cal, process, b_truth, (0.85 * r_hole, 1.15 * r_hole))
+    ltmi = _ltmi_errors(sim, clock, cal, process, a_truth, b_truth)
+    return {
+        "ltmi_error_um": ltmi,
+        "b_attitude_error_deg": attitude,
+        "a_center_error_um": [a_err] if a_err is not None else [],
+        "b_center_error_um": [b_err] if b_err is not None else [],
+        "rejected": {"ltmi_error_um": 5 - len(ltmi), "b_attitude_error_deg": 2 - len(attitude),
+                     "a_center_error_um": int(a_err is None), "b_center_error_um": int(b_err is None)},
+    }

@@ -1,0 +1,56 @@
+"""`--severity K` on `cell run`, `cell campaign` and `cell budget`: parsed, bounded, applied, recorded."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from cell.cli import build_parser
+from tests.cell.cli_helpers import assert_one_error_line, run_cell
+
+# `cell run --seed 1` on the ideal world before the paper world's error budget existed (issue #11)
+IDEAL_SEED1 = {"center_um": 0.6959740659315529, "depth_um": 0.1338200757372494, "sim_time_s": 91.3}
+
+
+@pytest.mark.parametrize("command", ["run", "campaign", "budget"])
+@pytest.mark.parametrize(("text", "value"), [("0", 0.0), ("1", 1.0), ("2.5", 2.5), ("5", 5.0), ("1e-3", 0.001)])
+def test_severity_parses_within_the_configs_bound(command: str, text: str, value: float) -> None:
+    assert build_parser().parse_args([command, "--severity", text]).severity == value
+
+
+@pytest.mark.parametrize("command", ["run", "campaign", "budget"])
+def test_severity_defaults_to_the_configs(command: str) -> None:
+    assert build_parser().parse_args([command]).severity is None
+
+
+@pytest.mark.parametrize("command", ["run", "campaign", "budget"])
+@pytest.mark.parametrize("text", ["-0.1", "5.01", "nan", "inf", "two", "", "1" * 60])
+def test_a_bad_severity_is_one_error_line(command: str, text: str, capsys: pytest.CaptureFixture[str]) -> None:
+    code, out, err = run_cell([command, "--severity", text], capsys)
+    assert code == 2
+    assert out == ""
+    assert_one_error_line(err, command, "--severity", "[0, 5]")
+
+
+def test_severity_on_the_ideal_world_changes_nothing(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    config = tmp_path / "ideal.toml"
+    config.write_text('[sim]\nworld = "ideal"\n', encoding="utf-8")
+    code, out, _ = run_cell(["run", "--seed", "1", "--json", "--severity", "3", "--config", str(config),
+                             "--out", str(tmp_path / "run.mcap")], capsys)
+    assert code == 0
+    result = json.loads(out)
+    assert (result["truth"]["center_um"], result["truth"]["depth_um"], result["sim_time_s"]) == (
+        IDEAL_SEED1["center_um"], IDEAL_SEED1["depth_um"], IDEAL_SEED1["sim_time_s"])
+
+
+def test_the_campaign_summary_records_the_severity(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    config = tmp_path / "ideal.toml"
+    config.write_text('[sim]\nworld = "ideal"\n', encoding="utf-8")
+    code, out, _ = run_cell(["campaign", "--trials", "1", "--workers", "1", "--severity", "0.5", "--json",
+                             "--config", str(config), "--out", str(tmp_path / "c")], capsys)
+    assert code == 0
+    summary = json.loads(out)
+    assert (summary["severity"], summary["world"]) == (0.5, "ideal")
+    assert json.loads((tmp_path / "c" / "summary.json").read_text(encoding="utf-8"))["severity"] == 0.5
