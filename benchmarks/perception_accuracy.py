@@ -5,8 +5,11 @@ Run from the repository root:  python benchmarks/perception_accuracy.py [--quick
 Images: tests/perception/synth.py renders the top view (C1) and the front/side views (C2, C3) as the
 simulated cell does (levels, sizes, blur, noise 5 grey levels = 2 % of full scale, light changes,
 stains) with exact Gaussian edges; tests/perception/sim_frames.py renders top views with the simulator's
-own renderer (devices.sim.views: smoothstep edges, vignetting, its noise, tilted parts). Each row is
-many seeded images; errors are against the truth the images were drawn from.
+own renderer (devices.sim.views: smoothstep edges, vignetting, its noise, tilted parts). Rows named
+"optics: ..." are on a second image model written apart from both (devices.sim.optics: a wave-optics
+defocus PSF per face, faces composited in occlusion order on a 4x supersampled grid, pixel integration,
+shot and read noise, 8-bit), so that perception is not only tested against the renderers it was tuned on.
+Each row is many seeded images; errors are against the truth the images were drawn from.
 
 Prints one summary table (measurement, n, mean, p95, max, time per call, target, met) in Markdown, to
 paste into the README (match rows: n cases, the statistics over the accepted ones, ok rates in the
@@ -24,7 +27,7 @@ import platform
 import sys
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -33,6 +36,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from devices.sim import optics  # noqa: E402
 from perception.attitude import normal_from_points, view_attitudes_deg  # noqa: E402
 from perception.calibration import calibrate_telecentric, project_telecentric  # noqa: E402
 from perception.circles import measure_circle  # noqa: E402
@@ -399,6 +403,186 @@ def bench_attitude() -> list[Row]:
     return rows
 
 
+# --- the second image model (devices/sim/optics) -----------------------------------------------------
+
+UM_PER_PX = 3.5
+OPTICS_WINDOW = (600, 600)  # inner-rim cases: the match's +-60 px search region fits with its offsets
+OPTICS_WINDOW_OUTER = (960, 960)  # A's outer rim (428 px) with room for the blur
+OPTICS_FOCUS_WINDOW = (512, 640)  # focus sweeps: A's or B's hole and inner rim, scored at every second px
+
+
+def _optics_stains(rng: np.random.Generator, centre: tuple[float, float], r_inner_px: float,
+                   stains: str) -> tuple[optics.Stain, ...]:
+    """Stains on A (sizes as [sim.stains], levels as [sim.errors.imaging] stain_level 40..160):
+    "rim" = the stain fault (3-6 of 60-150 um within +-40 um of the inner rim), "few" = 1-3 of 20-100 um
+    anywhere on the ring in view."""
+    if stains == "none":
+        return ()
+    rim = stains == "rim"
+    out = []
+    for _ in range(int(rng.integers(3, 7) if rim else rng.integers(1, 4))):
+        d_um = float(rng.uniform(60.0, 150.0) if rim else rng.uniform(20.0, 100.0))
+        r_px = r_inner_px + (rng.uniform(-40.0, 40.0) / UM_PER_PX if rim else rng.uniform(20.0, 200.0))
+        t = rng.uniform(0.0, 2.0 * math.pi)
+        out.append(optics.Stain((centre[0] + r_px * math.cos(t), centre[1] + r_px * math.sin(t)), d_um,
+                         float(rng.uniform(40.0, 160.0))))
+    return tuple(out)
+
+
+def random_optics_scene(rng: np.random.Generator, kind: str, stains: str = "none",
+                        shape: tuple[int, int] = OPTICS_WINDOW, focus_um: float | None = None) -> optics.TopScene:
+    """A seeded top view for the optics model: A alone, B alone or A in B (A's lower face 10 um above B's
+    floor, as at the end of the fine-centre servo, A 0-4 px off B's axis), parts +-2 um in radius and A
+    +-2 um in thickness ([sim.errors.parts]), the face in focus within +-5 um (``focus_um`` sets it), the
+    light's gain +-15 %, gradient +-5 % and fall-off 0-8 % ([sim.errors.imaging], the C1 config)."""
+    rows, cols = shape
+    centre = (cols / 2.0 + rng.uniform(-20.0, 20.0), rows / 2.0 + rng.uniform(-20.0, 20.0))
+    dz = float(rng.uniform(-5.0, 5.0)) if focus_um is None else focus_um
+    a = b = None
+    if kind in ("A", "A_in_B"):
+        a = optics.PartA(centre, 500.0 + rng.uniform(-2, 2), 1500.0 + rng.uniform(-2, 2), dz_um=dz)
+    if kind in ("B", "A_in_B"):
+        b_centre = centre
+        if a is not None:
+            off, t = rng.uniform(0.0, 4.0), rng.uniform(0.0, 2.0 * math.pi)
+            b_centre = (centre[0] + off * math.cos(t), centre[1] + off * math.sin(t))
+        floor_dz = dz if a is None else dz - (30.0 + rng.uniform(-2, 2)) - 10.0
+        b = optics.PartB(b_centre, 500.0 + rng.uniform(-2, 2), 1525.0 + rng.uniform(-2, 2),
+                  counterbore_depth_um=60.0 + rng.uniform(-2, 2), floor_dz_um=floor_dz)
+    spots = _optics_stains(rng, centre, 500.0 / UM_PER_PX, stains) if a is not None else ()
+    return optics.TopScene(shape, a, b, spots, light_gain=float(rng.uniform(0.85, 1.15)),
+                    gradient=(float(rng.uniform(-0.05, 0.05)), float(rng.uniform(-0.05, 0.05))),
+                    falloff=float(rng.uniform(0.0, 0.08)))
+
+
+# name: (scene kind, stains, part whose centre is the truth, radius range px, window)
+OPTICS_CIRCLE_CASES: dict[str, tuple[str, str, str, tuple[float, float], tuple[int, int]]] = {
+    "optics: A inner": ("A", "none", "a", (128.6, 157.1), OPTICS_WINDOW),
+    "optics: B hole": ("B", "none", "b", (128.6, 157.1), OPTICS_WINDOW),
+    "optics: A-in-B, A inner": ("A_in_B", "none", "a", (128.6, 157.1), OPTICS_WINDOW),
+    "optics: A-in-B, A outer": ("A_in_B", "none", "a", (415.0, 432.0), OPTICS_WINDOW_OUTER),
+    "optics: A inner, random stains": ("A", "few", "a", (128.6, 157.1), OPTICS_WINDOW),
+    "optics: A-in-B, A inner, stain fault": ("A_in_B", "rim", "a", (128.6, 157.1), OPTICS_WINDOW),
+}
+# The match rows run on the same frames as these circle cases (the frames cost ~1 s each).
+OPTICS_MATCH_OF = {
+    "optics: A inner": "optics: A alone, clean",
+    "optics: A-in-B, A inner": "optics: A over B, clean",
+    "optics: A inner, random stains": "optics: A alone, random small stains",
+    "optics: A-in-B, A inner, stain fault": "optics: A over B, stain fault",
+}
+
+
+def bench_optics_top(rng: np.random.Generator, n: int) -> list[Row]:
+    """measure_circle and match on the optics model's top views."""
+    circle_rows, match_rows = [], []
+    for name, (kind, stains, part, radius_range, shape) in OPTICS_CIRCLE_CASES.items():
+        row = Row(f"circle centre: {name}", "px", [])
+        row.target, limit = ("p95 <= 0.3 px", 0.3) if stains != "none" else ("p95 <= 0.1 px", 0.1)
+        em = _edge_model(kind)
+        failures, models = 0, {"edge_peaks": 0, "occluding_edge": 0}
+        m_errors: list[float] = []
+        m_times: list[float] = []
+        reasons: dict[str, int] = {}
+        for _ in range(n):
+            scene = random_optics_scene(rng, kind, stains, shape)
+            image = optics.render_top_view(scene, rng)
+            a_truth = scene.a.center_px if scene.a is not None else None
+            truth = a_truth if part == "a" else scene.b.center_px if scene.b is not None else None
+            assert truth is not None
+            try:
+                fit, dt = _timed(lambda image=image, rr=radius_range, em=em: measure_circle(image, rr, edge_model=em))
+                row.values.append(math.dist(fit.center_px, truth))
+                row.times_s.append(dt)
+                models[fit.model] += 1
+            except PerceptionError:
+                failures += 1
+            if name in OPTICS_MATCH_OF and a_truth is not None:
+                around = scene.b.center_px if scene.b is not None else a_truth
+                roi = _search_roi(around, rng)
+                found, dt = _timed(lambda image=image, roi=roi, em=em: match(image, TEMPLATE, roi=roi, edge_model=em))
+                m_times.append(dt)
+                reasons[found.reason or "ok"] = reasons.get(found.reason or "ok", 0) + 1
+                if found.ok:
+                    m_errors.append(math.dist(found.center_px, a_truth))
+        row.met = failures == 0 and row.stats()["p95"] <= limit
+        row.detail = {"failures": failures, "models": models, "model": "devices.sim.optics", "window_px": shape}
+        circle_rows.append(row)
+        if name in OPTICS_MATCH_OF:
+            ok_rate = len(m_errors) / n
+            m = Row(f"match, accepted error: {OPTICS_MATCH_OF[name]}", "px", m_errors, m_times, n_cases=n)
+            if stains == "none":
+                m.target, m.met = "all ok, each <= 0.1 px", ok_rate == 1.0 and m.stats()["max"] <= 0.1
+            elif stains == "rim":
+                m.target, m.met = "never > 1 px", all(e <= 1.0 for e in m_errors)
+            else:
+                m.target = "mostly ok, never > 1 px"
+                m.met = ok_rate >= 0.75 and all(e <= 1.0 for e in m_errors)
+            m.detail = {"n": n, "ok_rate": ok_rate, "reasons": reasons, "model": "devices.sim.optics"}
+            match_rows.append(m)
+    return circle_rows + match_rows
+
+
+def bench_optics_edges(rng: np.random.Generator, n: int) -> list[Row]:
+    """measure_edge_angle on the optics model's back-lit side views (1280 x 1024, 2.5 um/px), B's edge
+    within +-3 deg and +-20 um of the focal plane (the depth of field)."""
+    row = Row("edge angle, +-3 deg silhouette (optics model)", "deg", [], target="p95 <= 0.02 deg")
+    offsets = []
+    for _ in range(n):
+        scene = optics.SideScene((1024, 1280), float(rng.uniform(-3.0, 3.0)), float(rng.uniform(400.0, 624.0)),
+                          dz_um=float(rng.uniform(-20.0, 20.0)), light_gain=float(rng.uniform(0.85, 1.15)),
+                          gradient=(float(rng.uniform(-0.03, 0.03)), float(rng.uniform(-0.03, 0.03))))
+        image = optics.render_side_view(scene, rng)
+        fit, dt = _timed(lambda image=image: measure_edge_angle(image))
+        row.values.append(abs(fit.angle_deg - scene.angle_deg))
+        row.times_s.append(dt)
+        offsets.append(abs(fit.offset_px - scene.v_at_center_px))
+    row.met = row.stats()["p95"] <= 0.02
+    row.detail = {"offset_err_p95_px": _p95(offsets), "model": "devices.sim.optics"}
+    return [row]
+
+
+def bench_optics_focus(rng: np.random.Generator, n: int, kinds: Sequence[str] = ("A", "B")) -> list[Row]:
+    """Peak of a 10 um sweep vs the true focal plane on the optics model (A alone, B alone), per method.
+
+    Each frame is a 640 x 512 window around the part's hole (the sweep's frames cost ~1 s each at 4x
+    supersampling), scored at every second pixel as the tree scores its frames."""
+    errors: dict[str, list[float]] = {m: [] for m in FOCUS_METHODS}
+    times: dict[str, list[float]] = {m: [] for m in FOCUS_METHODS}
+    per_scene: dict[str, dict[str, float]] = {m: {} for m in FOCUS_METHODS}
+    for kind in kinds:
+        scene_err: dict[str, list[float]] = {m: [] for m in FOCUS_METHODS}
+        for _ in range(n):
+            true_um = float(rng.uniform(-5.0, 5.0))
+            base = random_optics_scene(rng, kind, shape=OPTICS_FOCUS_WINDOW, focus_um=0.0)
+            frames = []
+            for z in SWEEP_UM:
+                dz = float(true_um - z)  # the camera at z sees the face at true - z from its focal plane
+                a = replace(base.a, dz_um=dz) if base.a is not None else None
+                b = replace(base.b, floor_dz_um=dz) if base.b is not None else None
+                image = optics.render_top_view(replace(base, a=a, b=b), rng)
+                frames.append(np.ascontiguousarray(image[::2, ::2]))
+            for m in FOCUS_METHODS:
+                scores = []
+                for f in frames:
+                    s, dt = _timed(lambda f=f, m=m: measure(f, m))
+                    scores.append(s)
+                    times[m].append(dt)
+                scene_err[m].append(abs(peak(SWEEP_UM, np.array(scores)).z_mm - true_um))
+        for m in FOCUS_METHODS:
+            errors[m] += scene_err[m]
+            per_scene[m][kind] = max(scene_err[m])
+    rows = []
+    for m in FOCUS_METHODS:
+        row = Row(f"focus peak, 10 um sweep (optics model): {m}", "um", errors[m], times[m],
+                  "max <= 2 um; a few ms/frame")
+        row.met = row.stats()["max"] <= 2.0
+        row.detail = {"max_um_by_scene": per_scene[m], "frame": "320x256 (every second pixel of a 640x512 window)",
+                      "model": "devices.sim.optics"}
+        rows.append(row)
+    return rows
+
+
 # --- output --------------------------------------------------------------------------------------------
 
 
@@ -449,6 +633,9 @@ def main(argv: list[str] | None = None) -> int:
     n_stained = 8 if args.quick else 150  # per stained case, 4 cases: >= 500 in a full run
     seeds = 20 if args.quick else 200
     rng = np.random.default_rng(args.seed)
+    # The optics model's rows draw from a stream of their own: the other rows' images stay as they were.
+    rng_optics = np.random.default_rng([args.seed, 2])
+    n_optics = 1 if args.quick else max(8, n // 4)  # its frames cost ~1 s each (4x supersampled)
     t0 = time.perf_counter()
     sections: list[tuple[str, Callable[[], list[Row]]]] = [
         ("circles", lambda: bench_circles(rng, n)),
@@ -458,6 +645,10 @@ def main(argv: list[str] | None = None) -> int:
         ("edges", lambda: bench_edges(rng, n)),
         ("calibration", lambda: bench_calibration(rng, seeds)),
         ("attitude", bench_attitude),
+        ("optics: circles and matching", lambda: bench_optics_top(rng_optics, n_optics)),
+        ("optics: edges", lambda: bench_optics_edges(rng_optics, n_optics)),
+        ("optics: focus", lambda: bench_optics_focus(rng_optics, 1 if args.quick else max(3, n // 12),
+                                                     ("A",) if args.quick else ("A", "B"))),
     ]
     rows: list[Row] = []
     for title, fn in sections:
