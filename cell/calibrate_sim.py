@@ -21,5 +21,6 @@ def calibrate_simulated_cell(config: CellConfig, seed: int,
     from cell.telecentric_routine import calibrate_views
 
     views = calibrate_views(sim, clock, progress=say)
-    return calibrate_cell(sim.devices, clock, preparation_of(sim), config.process, views,
-                          source=f"cell calibrate on the simulated cell, session seed {seed}", progress=say)
+    source = f"cell calibrate on the simulated cell ({config.sim.world} world), session seed {seed}"
+    return calibrate_cell(sim.devices, clock, preparation_of(sim), config.process, views, source=source,
+                          progress=say)

@@ -12,8 +12,10 @@ from cell.calibration import CalibrationSteps, LtmiOffsetError, ltmi_offset_mm, 
 from cell.config import CellConfig
 from cell.design_values import LTMI_DESIGN_OFFSET_MM, LTMI_MOUNT_TOLERANCE_MM
 from cell.procedures import autofocus, move
+from cell.runner import Run
 from devices.clock import SimClock
 from devices.sim import SimCell, SimConfig
+from perception.calibration import CellCalibration
 
 HOLE_RADIUS_MM = 0.5
 IDEAL = {"world": "ideal"}
@@ -95,3 +97,28 @@ def test_calibration_records_what_it_measured_not_design_values(as_built) -> Non
     assert cal.ltmi_offset_mm == pytest.approx(sim_cfg.ltmi.offset_mm, abs=0.002)
     assert cal.beta_c2_deg == pytest.approx(sim_cfg.c2.beta_deg, abs=0.03)
     assert cal.beta_c3_deg == pytest.approx(sim_cfg.c3.beta_deg, abs=0.03)
+
+
+# The calibration shipped with this change (cell calibrate on the ideal world, seed 0), frozen here so that
+# the pin below holds whoever re-measures cell/data/calibration_default.json later.
+MEASURED = CellCalibration(
+    ltmi_offset_mm=(-12.2598876953125, 3.169921875),
+    beta_c2_deg=(0.9088784803455565, 0.06088259766216131, -1.1250718722657584),
+    beta_c3_deg=(0.15170862961084425, 1.166690865466318, 0.9580719217378844),
+    J1=((0.9998155215574478, 0.025665303849198295), (0.022966252263145748, 0.9995561210877213)),
+    J2=((0.9983868025057236, -0.009100175840390273), (0.009979645980352107, 1.0023491473567159)),
+    c1_um_per_px=3.5062932552763106, c2_um_per_px=2.500223226889379, c3_um_per_px=2.5001510445911252,
+    source="cell calibrate on the simulated cell (ideal world), session seed 0",
+)
+
+
+def test_ideal_world_assembles_as_before_with_the_ltmi_mounted_as_built(tmp_path) -> None:
+    """The only change to the world is the LTMI's as-built offset, and the calibration measures it: the
+    ideal world's seed-1 assembly ends with the very truth it had with the drawing's offset and the
+    drawing's calibration (centre 0.6959740659315529 um, depth 0.1338200757372494 um)."""
+    config = CellConfig.model_validate({"sim": IDEAL})
+    result = Run(config, 1, tmp_path / "run.mcap", calibration=MEASURED).execute()
+    assert result.outcome == "success"
+    assert result.truth is not None
+    assert result.truth["center_um"] == 0.6959740659315529
+    assert result.truth["depth_um"] == 0.1338200757372494
