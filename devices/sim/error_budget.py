@@ -128,8 +128,15 @@ class SideViewErrors(_Source):
     """(min, max) length along the rim of one burr, um."""
     roughness_sigma_um: float = Field(default=0.8, ge=0.0, le=100.0, description="rim height roughness")
     roughness_correlation_um: float = Field(default=15.0, gt=0.0, le=1000.0, description="its correlation length")
+    focus: Literal["edge", "mid_plane"] = Field(
+        default="edge",
+        description="where the side lenses focus: 'edge', on the rim point that forms B's edge at the field's "
+                    "centre (the paper's W2 and W3 move the front and side views 'independently for auto "
+                    "focus'; B is 8 mm wide, so that point lies ~4 mm from B's mid-plane and changes sides when "
+                    "B's tilt toward the camera changes sign); 'mid_plane', fixed on B's mid-plane (no autofocus)",
+    )
     depth_of_field_mm: float = Field(
-        default=1.0, gt=0.0, le=100.0, description="half depth of field of the side lenses about B's mid-plane"
+        default=1.0, gt=0.0, le=100.0, description="half depth of field of the side lenses about their focal plane"
     )
     blur_px_per_mm: float = Field(
         default=4.0, ge=0.0, le=100.0, description="growth of the edge's blur sigma per mm beyond the depth of field"

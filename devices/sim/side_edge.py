@@ -65,13 +65,16 @@ class SideEdge:
     depth_of_field_mm: half depth of field about the focal plane.
     blur_px_per_mm: growth of the blur sigma per mm of depth beyond it.
     focus_depth_mm: depth of the focal plane from the view's mid-plane through B's nominal centre (+ away
-        from the camera); 0, the mid-plane, as [sim.errors.side_views] documents it.
+        from the camera), when the lens does not follow the edge.
+    focus_on_edge: the lens's autofocus keeps the rim point forming the edge at the field's centre in focus
+        ([sim.errors.side_views] focus = "edge"); then focus_depth_mm is not used.
     """
 
     rim: Rim
     depth_of_field_mm: float
     blur_px_per_mm: float
     focus_depth_mm: float = 0.0
+    focus_on_edge: bool = False
 
 
 def _roughness_um(rng: np.random.Generator, n: int, step_um: float, sigma_um: float,
@@ -122,7 +125,7 @@ def draw_side_edge(b_outer_radius_mm: float, table: SideViewErrors, rng: np.rand
     burrs, count = _burrs_um(rng, n, rim_length_um, table)
     angles = np.arange(n) * (2.0 * math.pi / n)
     rim = Rim(chamfer_mm, angles, (rough + burrs) / 1000.0, count)
-    return SideEdge(rim, table.depth_of_field_mm, table.blur_px_per_mm)
+    return SideEdge(rim, table.depth_of_field_mm, table.blur_px_per_mm, focus_on_edge=table.focus == "edge")
 
 
 @dataclass(frozen=True)
@@ -173,7 +176,11 @@ def edge_profile(edge: SideEdge, rim_radius_mm: float, to_camera: np.ndarray, to
         higher = z > best_z
         best_z = np.where(higher, z, best_z)
         best_depth = np.where(higher, depth, best_depth)
-    beyond = np.maximum(np.abs(best_depth - edge.focus_depth_mm) - edge.depth_of_field_mm, 0.0)
+    focus_mm = edge.focus_depth_mm
+    if edge.focus_on_edge and inside.any():
+        columns = np.flatnonzero(inside)
+        focus_mm = float(best_depth[columns[np.argmin(np.abs(columns - (cols - 1) / 2.0))]])
+    beyond = np.maximum(np.abs(best_depth - focus_mm) - edge.depth_of_field_mm, 0.0)
     sigma = blur_sigma_px + edge.blur_px_per_mm * beyond
     v = (rows - 1) / 2.0 + offset_px[1] - best_z / mm_per_px
     if inside.all():

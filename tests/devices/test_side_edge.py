@@ -91,6 +91,18 @@ def test_defocus_grows_with_the_depth_of_the_rim_point_forming_the_edge(noise: N
     assert np.all(sharp.sigma_px == 1.0)  # every edge point within 1 mm of a focal plane 3.8 mm deep
 
 
+@pytest.mark.parametrize("tilt_deg", [1.0, -1.0])
+def test_the_autofocus_follows_the_rim_that_forms_the_edge_whichever_side_it_is(tilt_deg: float,
+                                                                                  noise: NoiseBank) -> None:
+    edge = SideEdge(flat_rim(), depth_of_field_mm=1.0, blur_px_per_mm=4.0, focus_on_edge=True)
+    cam = LEVEL_CAMERA.model_copy(update={"blur_sigma_px": 1.0})
+    profile = SideView(cam, "c2", CENTRE, CFG.parts, noise, edge).edge_profile(Pose(np.zeros(3), rot_x(tilt_deg)))
+    # The far rim (tilt up) or the near one (tilt down) forms the edge, ~4 mm from the mid-plane; in focus
+    # across the field (its depth changes by 0.3 mm from the centre to the sides of the 3.2 mm field).
+    assert abs(float(np.median(profile.depth_mm))) > 3.5
+    assert np.all(profile.sigma_px == 1.0)
+
+
 def test_burrs_are_fixed_to_b(noise: NoiseBank) -> None:
     # A burr at rim angle 90 deg (B's local +y): B tilted so that its far (+y) rim forms the edge; turning B
     # about its own axis carries the burr to the column under the turned rim point.
