@@ -14,6 +14,7 @@ from devices.sim.disturbance import FrameDisturbance
 from devices.sim.error_budget import ERROR_SOURCES, ErrorSource
 from devices.sim.faults import FaultSpec, parse_faults
 from devices.sim.glue import Glue, SimUvLamp, SimVacuum
+from devices.sim.imaging import ImagingTrial, draw_imaging
 from devices.sim.ltmi import SimLtmi
 from devices.sim.part_tolerances import AsMadeParts, draw_parts
 from devices.sim.render import NoiseBank
@@ -79,7 +80,11 @@ class SimCell:
                 banks[shape] = NoiseBank(rng["noise_bank"], shape)  # one bank per frame size, shared
         view_centre = np.asarray(config.placement.b_nominal_floor_center_mm, dtype=float)
         view_centre = view_centre + np.array([0.0, 0.0, config.parts.b_counterbore_depth_mm])
-        self._top = TopView(config.c1, self.as_made.parts, config.stains, banks[config.c1.shape])
+        # C1's imaging errors (paper world; devices.sim.imaging): each stain's level and contrast are
+        # self.imaging.stain_levels / stain_contrasts, in the order of self.trial.stains.
+        self.imaging: ImagingTrial = draw_imaging(config, self.error_rng["imaging"], self.trial.stains)
+        self._top = TopView(config.c1, self.as_made.parts, config.stains, banks[config.c1.shape], self.imaging,
+                            clock)
         # B's rim as made and the side lenses' defocus (paper world): one B, so both views share the draws.
         side_edge = (draw_side_edge(config.parts.b_outer_radius_mm, config.error_table("side_views"),
                                     self.error_rng["side_views"])

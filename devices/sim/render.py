@@ -19,6 +19,8 @@ from functools import lru_cache
 import cv2
 import numpy as np
 
+from devices.sim.texture import PlacedTexture
+
 RAMP_PER_SIGMA = 4.26  # smoothstep width per sigma that best fits the Gaussian CDF
 BAND_ROWS_MIN = 8
 BAND_ROWS_MAX = 160
@@ -107,11 +109,12 @@ def _span_distances(lo: float, hi: float, c: float) -> tuple[float, float]:
 
 def paint_ring(
     img: np.ndarray, uc: float, vc: float, r_out_px: float, r_in_px: float | None, sigma_px: float,
-    level: float,
+    level: float, texture: PlacedTexture | None = None,
 ) -> None:
     """Composite a uniform ring (a disc when `r_in_px` is None) of grey `level`, blurred by `sigma_px`.
 
-    `img` (rows, cols) float32 is changed in place; centre (uc, vc) and radii in px.
+    `img` (rows, cols) float32 is changed in place; centre (uc, vc) and radii in px. `texture`: the face's
+    reflectance (already blurred with it), which multiplies `level` pixel by pixel; None: uniform.
     """
     rows, cols = img.shape
     width = ramp_width_px(sigma_px)
@@ -150,7 +153,10 @@ def paint_ring(
         for lo, hi in fills:
             lo, hi = max(lo, o_lo), min(hi, o_hi)
             if hi > lo:
-                img[a:b, lo:hi] = lvl
+                if texture is None:
+                    img[a:b, lo:hi] = lvl
+                else:
+                    np.multiply(texture.block(a, b, lo, hi), lvl, out=img[a:b, lo:hi])
         dv = np.arange(a, b, dtype=np.float32) - np.float32(vc)
         for lo, hi in _subtract(o_lo, o_hi, known):
             dx_near, dx_far = _span_distances(lo, hi - 1, uc)
@@ -162,7 +168,10 @@ def paint_ring(
             du = np.arange(lo, hi, dtype=np.float32) - np.float32(uc)
             alpha = _ring_alpha(du, dv, need_out, need_in, inv_w)
             block = img[a:b, lo:hi]
-            block += alpha * (lvl - block)
+            if texture is None:
+                block += alpha * (lvl - block)
+            else:
+                block += alpha * (texture.block(a, b, lo, hi) * lvl - block)
 
 
 def paint_spot_on_ring(

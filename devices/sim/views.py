@@ -12,9 +12,11 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from devices.clock import NS_PER_S, Clock
 from devices.sim.config import PartsConfig, StainConfig, TopCameraConfig
 from devices.sim.frame_conditions import FrameConditions
 from devices.sim.geometry import Pose
+from devices.sim.imaging import ImagingTrial
 from devices.sim.render import (
     NoiseBank,
     finish,
@@ -22,6 +24,7 @@ from devices.sim.render import (
     paint_ring,
     paint_spot_on_ring,
 )
+from devices.sim.texture import PlacedTexture
 from devices.sim.trial import Stain
 
 
@@ -41,14 +44,49 @@ def defocus_sigma_px(cfg: TopCameraConfig, dz_um: float) -> float:
 
 
 class TopView:
-    """Renders C1 frames: B's top (its outer disc), counterbore floor and hole, then A's ring and stains."""
+    """Renders C1 frames: B's top (its outer disc), counterbore floor and hole, then A's ring and stains.
+
+    Args:
+        imaging: the trial's imaging errors (paper world: textured faces, uneven and drifting light, each
+            stain's level); None or off: the ideal world's flat-shaded scene.
+        clock: the run's clock, for the light's drift (needed when `imaging` is on).
+    """
 
     def __init__(
-        self, cfg: TopCameraConfig, parts: PartsConfig, stains: StainConfig, noise: NoiseBank
+        self, cfg: TopCameraConfig, parts: PartsConfig, stains: StainConfig, noise: NoiseBank,
+        imaging: ImagingTrial | None = None, clock: Clock | None = None,
     ) -> None:
         self._cfg, self._parts, self._noise = cfg, parts, noise
         self._stain_level, self._stain_softness = stains.level, stains.edge_softness
         self._illumination = illumination_field(cfg.shape, cfg.illumination_gradient)
+        self._imaging = imaging if imaging is not None and imaging.on else None
+        self._clock, self._start_ns = clock, clock.now_ns() if clock is not None else 0
+        if self._imaging is not None and self._imaging.illumination is not None:
+            # The ring light's unevenness on top of the fixed field: one product per trial, not per frame.
+            field = self._illumination * self._imaging.illumination
+            field.setflags(write=False)
+            self._illumination = field
+
+    def _textures(
+        self, b_anchor: tuple[float, float], s_top: float, s_floor: float, a_anchor: tuple[float, float],
+        s_a: float,
+    ) -> tuple[PlacedTexture | None, PlacedTexture | None, PlacedTexture | None]:
+        """B's top, B's floor and A's face textures placed in this frame (None: flat)."""
+        im = self._imaging
+        if im is None:
+            return None, None, None
+        tb, ta = im.texture_b, im.texture_a
+        shape = self._cfg.shape
+        # B's top and floor are two faces of one part: one anchor (its floor centre), each its own blur.
+        top = PlacedTexture(tb.tile(s_top), b_anchor, shape) if tb is not None else None
+        floor = PlacedTexture(tb.tile(s_floor), b_anchor, shape) if tb is not None else None
+        face = PlacedTexture(ta.tile(s_a), a_anchor, shape) if ta is not None else None
+        return top, floor, face
+
+    def _light_drift(self) -> float:
+        if self._imaging is None or self._clock is None:
+            return 1.0
+        return self._imaging.light_factor((self._clock.now_ns() - self._start_ns) / NS_PER_S)
 
     def render(
         self,
@@ -72,28 +110,30 @@ class TopView:
         def sigma(p: np.ndarray) -> float:
             return defocus_sigma_px(cfg, (p[2] - z0) * 1000.0)
 
-        k = cond.light
+        k = cond.light if self._imaging is None else cond.light * self._light_drift()
         img = np.full(cfg.shape, cfg.background_level * k, dtype=np.float32)
         top = b.origin_mm + parts.b_counterbore_depth_mm * b.normal
         floor = b.origin_mm
         s_top, s_floor = sigma(top), sigma(floor)
-        paint_ring(img, *px(top), parts.b_outer_radius_mm / mm_per_px, None, s_top, cfg.b_top_level * k)
+        upper = a.origin_mm + parts.a_thickness_mm * a.normal if a is not None else floor
+        s_a = sigma(upper)
+        tex_top, tex_floor, tex_a = self._textures(px(floor), s_top, s_floor, px(upper), s_a)
+        paint_ring(img, *px(top), parts.b_outer_radius_mm / mm_per_px, None, s_top, cfg.b_top_level * k, tex_top)
         paint_ring(img, *px(floor), parts.b_counterbore_radius_mm / mm_per_px, None, s_floor,
-                   cfg.b_floor_level * k)
+                   cfg.b_floor_level * k, tex_floor)
         paint_ring(img, *px(floor), parts.b_hole_radius_mm / mm_per_px, None, s_floor, cfg.b_hole_level * k)
         if a is not None:
-            upper = a.origin_mm + parts.a_thickness_mm * a.normal
             au, av = px(upper)
             r_out, r_in = parts.a_outer_radius_mm / mm_per_px, parts.a_inner_radius_mm / mm_per_px
-            s_a = sigma(upper)
-            paint_ring(img, au, av, r_out, r_in, s_a, cfg.a_level * k)
-            for stain in stains:
+            paint_ring(img, au, av, r_out, r_in, s_a, cfg.a_level * k, tex_a)
+            levels = self._imaging.stain_levels if self._imaging is not None else ()
+            for i, stain in enumerate(stains):
                 p = upper + a.rotation @ np.array([stain.x_mm, stain.y_mm, 0.0])
                 su, sv = px(p)
                 radius = stain.radius_mm / mm_per_px
                 soft = self._stain_softness * radius
-                paint_spot_on_ring(img, (su, sv, radius, soft), (au, av, r_out, r_in), s_a,
-                                   self._stain_level * k)
+                level = levels[i] if i < len(levels) else self._stain_level
+                paint_spot_on_ring(img, (su, sv, radius, soft), (au, av, r_out, r_in), s_a, level * k)
         return finish(img, self._illumination, self._noise.sample(rng, cfg.noise_sigma_levels))
 
 

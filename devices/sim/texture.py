@@ -1,0 +1,185 @@
+"""A rough face's reflectance texture as the top view C1 sees it: fixed to its part, blurred by defocus.
+
+Model: the face's reflectance is 1 + f, with f a stationary Gaussian random field of rms `contrast` whose
+autocorrelation falls as exp(-r^2 / L^2) (L = the correlation length, um: where it falls to 1/e). Such an f
+is white noise filtered by a Gaussian of sigma L / 2. The camera sees it through its pixel (a box: variance
+1/12 px^2) and the face's defocus blur (sigma s px), so the frame shows the SAME white noise filtered by
+S = sqrt((L/2)^2 + 1/12 + s^2) px, scaled so that the unblurred face has rms `contrast`: in focus fine,
+out of focus smoother and fainter (rms about contrast * (L/2) / S): the same surface at every focus.
+
+The white noise is drawn once per part, as its spectrum on a periodic tile of TILE_PX x TILE_PX px at C1's
+pixel scale (3.6 mm at 3.5 um/px: larger than A's ring and B's counterbore, so neither shows a repeat).
+Each blur level is that spectrum times the Gaussian's transfer function, transformed back on the coarsest
+grid the blur allows and interpolated up to full resolution; levels are S quantised to a quarter octave
+(the texture's rms and correlation within +-9 % of the exact blur), computed when first seen, a few kept.
+
+Placement: the tile is anchored at the part's centre as projected into the frame, rounded to the pixel:
+the texture moves with its part to within half a pixel (1.75 um, under the 10 um correlation length); the
+parts' tilts (<= 2 deg) would foreshorten it by < 0.1 % and are not modelled.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import OrderedDict
+
+import cv2
+import numpy as np
+
+TILE_PX = 1024
+LEVELS_PER_OCTAVE = 4
+MIN_SAMPLES_PER_SIGMA = 1.5  # a level is computed on a grid coarser by d while S / d stays above this
+KEPT_LEVELS = 12  # full-resolution blur levels kept per part (4 MB each)
+_PAD = 2  # wrap-padding (coarse samples) before interpolating up, so that the tile stays periodic
+
+
+def texture_sigma_px(correlation_um: float, um_per_px: float) -> float:
+    """Sigma (px) of the Gaussian that filters white noise into a field of correlation length L (1/e)."""
+    return correlation_um / 2.0 / um_per_px
+
+
+class SurfaceTexture:
+    """One part's texture: `tile(blur_sigma_px)` is its (TILE_PX, TILE_PX) float32 reflectance 1 + f.
+
+    Args:
+        rng: this part's own stream (the spectrum is drawn from it at the first frame that needs it).
+        contrast: rms of f on the face itself (share).
+        correlation_um: L, the correlation length (um).
+        um_per_px: C1's pixel scale.
+    """
+
+    def __init__(self, rng: np.random.Generator, contrast: float, correlation_um: float, um_per_px: float) -> None:
+        self._rng, self.contrast = rng, contrast
+        self._sigma_px = texture_sigma_px(correlation_um, um_per_px)
+        self._spectrum: np.ndarray | None = None
+        self._base: np.ndarray | None = None  # the finest level, from which the other fine ones are blurred
+        self._levels: OrderedDict[int, np.ndarray] = OrderedDict()
+
+    def level(self, blur_sigma_px: float) -> int:
+        """The quantised blur level of a face seen with defocus `blur_sigma_px`."""
+        total = math.sqrt(self._sigma_px**2 + 1.0 / 12.0 + blur_sigma_px**2)
+        return round(LEVELS_PER_OCTAVE * math.log2(total))
+
+    def tile(self, blur_sigma_px: float) -> np.ndarray:
+        """The reflectance tile (read-only) as seen with defocus `blur_sigma_px` (px)."""
+        q = self.level(blur_sigma_px)
+        tile = self._levels.get(q)
+        if tile is None:
+            tile = self._make(q)
+            self._levels[q] = tile
+            if len(self._levels) > KEPT_LEVELS:
+                self._levels.popitem(last=False)
+        else:
+            self._levels.move_to_end(q)
+        return tile
+
+    def _white_spectrum(self) -> np.ndarray:
+        """rfft2 of unit white noise on the tile, drawn directly in the Fourier domain (complex normals)."""
+        if self._spectrum is None:
+            n = TILE_PX
+            re = self._rng.standard_normal((n, n // 2 + 1), dtype=np.float32)
+            im = self._rng.standard_normal((n, n // 2 + 1), dtype=np.float32)
+            # E|W|^2 = n^2: irfft2 (which divides by n^2) then gives unit variance per pixel.
+            scale = np.float32(n / math.sqrt(2.0))
+            self._spectrum = (re * scale + 1j * (im * scale)).astype(np.complex64)
+        return self._spectrum
+
+    def _decimation(self, total_sigma_px: float) -> int:
+        d = 1
+        while total_sigma_px / (2 * d) >= MIN_SAMPLES_PER_SIGMA and TILE_PX // (2 * d) >= 32:
+            d *= 2
+        return d
+
+    def _make(self, q: int) -> np.ndarray:
+        total = 2.0 ** (q / LEVELS_PER_OCTAVE)
+        if self._decimation(total) > 1:
+            field = self._filtered(total)
+        else:
+            # Fine levels: the finest one (the face in focus) blurred further, cheaper than a full-size
+            # transform; a Gaussian after a Gaussian is the Gaussian of the summed variances.
+            base_q = self.level(0.0)
+            if self._base is None:
+                self._base = self._filtered(2.0 ** (base_q / LEVELS_PER_OCTAVE))
+            extra = math.sqrt(max(0.0, total**2 - 4.0 ** (base_q / LEVELS_PER_OCTAVE)))
+            field = self._base if extra < 0.05 else _wrap_blur(self._base, extra)
+        tile = np.add(field, np.float32(1.0), dtype=np.float32)
+        tile.setflags(write=False)
+        return tile
+
+    def _filtered(self, total_sigma_px: float) -> np.ndarray:
+        """f at blur `total_sigma_px`: the spectrum times the Gaussian's transfer, on the coarsest grid it
+        allows, interpolated up to the full tile."""
+        n = TILE_PX
+        d = self._decimation(total_sigma_px)
+        m = n // d
+        w = self._white_spectrum()
+        block = w if m == n else np.concatenate([w[: m // 2, : m // 2 + 1], w[n - m // 2 :, : m // 2 + 1]], axis=0)
+        ky = np.fft.fftfreq(m) / d  # cycles per full-resolution px
+        kx = np.fft.rfftfreq(m) / d
+        # The transfer function and the phase are separable in ky and kx. The coarse sample j stands for
+        # full-resolution px j*d + (d-1)/2 (where cv2.resize puts it): a shift by that half-cell.
+        shift = (d - 1) / 2.0
+        # White noise filtered by a unit-sum Gaussian of sigma sg has variance 1 / (4 pi sg^2): scale the
+        # unblurred face (sg = sigma of the texture) to rms `contrast`; m^2 / n^2 for the smaller transform.
+        gain = self.contrast * 2.0 * math.sqrt(math.pi) * self._sigma_px * (m * m) / (n * n)
+        a = -2.0 * math.pi**2 * total_sigma_px**2
+        gy = (np.exp(a * ky**2 + 2j * math.pi * shift * ky) * gain).astype(np.complex64)
+        gx = np.exp(a * kx**2 + 2j * math.pi * shift * kx).astype(np.complex64)
+        field: np.ndarray = np.fft.irfft2(block * gy[:, None] * gx[None, :], s=(m, m)).astype(np.float32, copy=False)
+        if d > 1:
+            padded = cv2.copyMakeBorder(field, _PAD, _PAD, _PAD, _PAD, cv2.BORDER_WRAP)
+            size = (m + 2 * _PAD) * d
+            field = cv2.resize(padded, (size, size), interpolation=cv2.INTER_CUBIC)[
+                _PAD * d : _PAD * d + n, _PAD * d : _PAD * d + n]
+        return field
+
+
+def _wrap_blur(field: np.ndarray, sigma_px: float) -> np.ndarray:
+    """A periodic field blurred by a Gaussian of `sigma_px`, periodic still (wrap-padded, then cropped)."""
+    pad = math.ceil(4.0 * sigma_px)
+    padded = cv2.copyMakeBorder(field, pad, pad, pad, pad, cv2.BORDER_WRAP)
+    blurred = cv2.GaussianBlur(padded, (2 * pad + 1, 2 * pad + 1), sigma_px, borderType=cv2.BORDER_REFLECT)
+    out: np.ndarray = blurred[pad:-pad, pad:-pad]
+    return out
+
+
+class PlacedTexture:
+    """A texture tile placed in a frame of `shape` (rows, cols): the reflectance at frame pixel (u, v) is
+    tile[(v - v0 + n/2) mod n, (u - u0 + n/2) mod n], (u0, v0) the part's anchor in the frame rounded to the
+    pixel. The tile's centre sits on the part's, so a face within n/2 of it (A's ring, B's counterbore) is
+    read as views; a larger one (B's top) from one frame-aligned copy, made when first needed."""
+
+    def __init__(self, tile: np.ndarray, anchor_px: tuple[float, float], shape: tuple[int, int]) -> None:
+        self._tile, self._shape = tile, shape
+        n_r, n_c = tile.shape
+        self._r0 = (n_r // 2 - round(anchor_px[1])) % n_r  # tile row of frame row 0
+        self._c0 = (n_c // 2 - round(anchor_px[0])) % n_c
+        self._aligned: np.ndarray | None = None
+
+    def block(self, r0: int, r1: int, c0: int, c1: int) -> np.ndarray:
+        """The reflectance over frame rows [r0, r1) and columns [c0, c1) within the frame (do not write)."""
+        n_r, n_c = self._tile.shape
+        r, c = (r0 + self._r0) % n_r, (c0 + self._c0) % n_c
+        if r + (r1 - r0) <= n_r and c + (c1 - c0) <= n_c:
+            return self._tile[r : r + r1 - r0, c : c + c1 - c0]
+        return self._frame()[r0:r1, c0:c1]
+
+    def _frame(self) -> np.ndarray:
+        if self._aligned is None:
+            rows, cols = self._shape
+            n_r, n_c = self._tile.shape
+            out = np.empty(self._shape, dtype=self._tile.dtype)
+            # Copy the periodic tile in as few rectangles as its period cuts the frame into.
+            v = 0
+            while v < rows:
+                r = (v + self._r0) % n_r
+                h = min(n_r - r, rows - v)
+                u = 0
+                while u < cols:
+                    c = (u + self._c0) % n_c
+                    w = min(n_c - c, cols - u)
+                    out[v : v + h, u : u + w] = self._tile[r : r + h, c : c + w]
+                    u += w
+                v += h
+            self._aligned = out
+        return self._aligned
