@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Literal
 
 import numpy as np
 
@@ -13,7 +14,7 @@ from devices.sim.config import SimConfig
 from devices.sim.disturbance import FrameDisturbance
 from devices.sim.error_budget import ERROR_SOURCES, ErrorSource
 from devices.sim.faults import FaultSpec, parse_faults
-from devices.sim.glue import Glue, SimUvLamp, SimVacuum
+from devices.sim.glue import Glue, SimUvLamp, SimVacuum, draw_glue
 from devices.sim.imaging import ImagingTrial, draw_imaging
 from devices.sim.ltmi import SimLtmi
 from devices.sim.part_tolerances import AsMadeParts, draw_parts
@@ -22,6 +23,7 @@ from devices.sim.side_edge import draw_side_edge
 from devices.sim.stages import SimStage
 from devices.sim.trial import Preparation, Trial, draw_trial, preparation
 from devices.sim.truth import assembly_truth, state_truth
+from devices.sim.vibration import Vibration
 from devices.sim.views import SideView, TopView
 from devices.sim.world import World
 
@@ -69,7 +71,9 @@ class SimCell:
                                                config.source_scale("parts"))
         self.world = World(config, self.trial, self.w4, self.w5, clock, self.as_made)
         self.w4.add_guard(self.world.w4_guard)
-        self.glue = Glue(config.glue, self.world)
+        # The paper world's vibration and glue (their own streams; the ideal ones when off).
+        self.world.vibration = Vibration(config.error_table("vibration"), self.error_rng["vibration"])
+        self.glue = Glue(config.glue, self.world, draw_glue(config.error_table("glue"), self.error_rng["glue"]))
         self.uv = SimUvLamp(self.glue, self.world, clock)
         self.vacuum = SimVacuum(config.glue, self.glue, self.world, rng["glue"])
         self.ltmi = SimLtmi(config.ltmi, clock, rng["ltmi"], self.trial.ltmi_bias_um, self.w1, self.world,
@@ -159,19 +163,25 @@ class SimCell:
         now = self.clock.now_ns()
         w1 = self.w1.true_position(now)
         cond = self._disturbance["c1"].draw(now)
-        return self._top.render((w1["x"], w1["y"], w1["z"]), self.world.a_pose(), self.world.b_pose(),
-                                self.trial.stains, cond, self._camera_rng["c1"])
+        # C1 shakes with W1: the parts as seen from it (their vibration minus W1's) shift in the frame.
+        a, b = self.world.seen_poses("w1")
+        return self._top.render((w1["x"], w1["y"], w1["z"]), a, b, self.trial.stains, cond,
+                                self._camera_rng["c1"])
 
     def _render_side(self, name: str) -> np.ndarray:
         self.world.sync()
         now = self.clock.now_ns()
         cond = self._disturbance[name].draw(now)
         view = self._front if name == "c2" else self._side
+        camera: Literal["c2", "c3"] = "c2" if name == "c2" else "c3"
         if self._ball_scene:
             ball = self.config.ball
-            return view.render_ball(self.ball_centre_mm(), ball.radius_mm, ball.level, cond,
-                                    self._camera_rng[name])
-        return view.render(self.world.b_pose(), cond, self._camera_rng[name])
+            centre = self.ball_centre_mm()
+            if self.world.vibration.on:  # the ball shakes with W1, the camera on its own
+                centre = centre + self.world.vibration.relative_mm("w1", camera, now)
+            return view.render_ball(centre, ball.radius_mm, ball.level, cond, self._camera_rng[name])
+        _, b = self.world.seen_poses(camera)
+        return view.render(b, cond, self._camera_rng[name])
 
     def _apply(self, fault: FaultSpec) -> None:
         t, target = fault.at_ns, fault.target()

@@ -5,6 +5,15 @@ slightly wrong axes through a pivot below B). Once released or bonded, A rides o
 up to the clock lazily (`sync`), in time order: motion in steps small enough to catch every contact of
 A's lower surface with B (counted, clamped, tilting A), and the scheduled events (cure, faults) at their
 exact times.
+
+Vibration (devices.sim.vibration, the `vibration` error source) displaces the bodies by at most a few um
+(1 um bursts at severity 1). The sensors see it (`seen_poses`, `surfaces`, `surface_under`), and so does the
+glue: A is bonded where it is relative to B at the cure moment, vibration included (`gap_um(vibrating=True)`,
+`attach_a_to_b`). The contact physics (`_integrate`) and the truth stay on the rigid poses: the vibration
+is an oscillation about them, so a contact that lasts (A driven onto B) is a contact of the rigid poses,
+and a vibrating A can only touch B where the rigid gap is below the relative amplitude (~2 um), which is
+already outside the glue's bonding range (2-25 um): the speed bound of the integrator needs no vibration
+term, and the rigid steps stay exactly as they were.
 """
 
 from __future__ import annotations
@@ -23,6 +32,7 @@ from devices.sim.geometry import Annulus, Pose, circle_points, rot_axis, rot_xyz
 from devices.sim.part_tolerances import AsMadeParts, nominal_parts
 from devices.sim.stages import SimStage
 from devices.sim.trial import Trial
+from devices.sim.vibration import Body, Vibration
 
 FREE_STEP_MM = 0.001  # relative travel per step near contact: contacts are resolved to this or better
 CONTACT_RELEASE_MM = 0.0005  # clearance that ends a contact episode
@@ -86,6 +96,7 @@ class World:
         self._scheduled: list[_Scheduled] = []
         self._sources: list[EventSource] = []
         self._syncing = False
+        self.vibration = Vibration.quiet()  # the cell sets the trial's own (the `vibration` error source)
 
     # --- poses ---
     def b_pose(self, t_ns: int | None = None) -> Pose:
@@ -116,16 +127,44 @@ class World:
         # W4's axes are rotated against W1's: a commanded W4 step moves A along M_w4 @ step.
         return self._a_start + self._a_slip_mm + self._m_w4 @ (w4_xyz - self._w4_start)
 
-    def gap_um(self) -> float:
-        """Distance from B's counterbore floor plane to A's lower-surface centre, um (negative: below)."""
-        a, b = self.a_pose(), self.b_pose()
+    def gap_um(self, *, vibrating: bool = False) -> float:
+        """Distance from B's counterbore floor plane to A's lower-surface centre now, um (negative: below);
+        `vibrating`: of the vibrated poses (what the glue bonds), else of the rigid ones (the referee's)."""
+        a, b = self._vibrated_poses() if vibrating else (self.a_pose(), self.b_pose())
         return float(np.dot(b.normal, a.origin_mm - b.origin_mm)) * 1000.0
+
+    # --- vibration ---
+    def a_carrier(self) -> Body:
+        """The body A vibrates with: the sucker on W4 while held, B's W5 once it rides on B."""
+        return "w4" if self._a_on_b is None else "w5"
+
+    def seen_poses(self, viewer: Body, t_ns: int | None = None) -> tuple[Pose, Pose]:
+        """A's and B's poses (default: the world's time) as a sensor on body `viewer` sees them: each part
+        displaced by its carrier's vibration minus the viewer's, in the world frame (the rigid poses
+        themselves when nothing vibrates)."""
+        t = self._t_ns if t_ns is None else t_ns
+        a, b = self.a_pose(t), self.b_pose(t)
+        vib = self.vibration
+        if not vib.on:
+            return a, b
+        return (Pose(a.origin_mm + vib.relative_mm(self.a_carrier(), viewer, t), a.rotation),
+                Pose(b.origin_mm + vib.relative_mm("w5", viewer, t), b.rotation))
+
+    def _vibrated_poses(self) -> tuple[Pose, Pose]:
+        """A's and B's poses now, each displaced by its own carrier's vibration (world frame)."""
+        a, b = self.a_pose(), self.b_pose()
+        vib = self.vibration
+        if not vib.on:
+            return a, b
+        return (Pose(a.origin_mm + vib.displacement_mm(self.a_carrier(), self._t_ns), a.rotation),
+                Pose(b.origin_mm + vib.displacement_mm("w5", self._t_ns), b.rotation))
 
     # --- what sensors see ---
     def surfaces(self) -> list[tuple[str, Pose, Annulus]]:
         """The faces the LTMI can see, (name, the part's pose now, the face), in the order surface_under
-        takes them: A's upper face, B's counterbore floor, B's top."""
-        a, b = self.a_pose(), self.b_pose()
+        takes them: A's upper face, B's counterbore floor, B's top. The poses are as the LTMI's head on W1
+        sees them (vibration included: `seen_poses("w1")`)."""
+        a, b = self.seen_poses("w1")
         return [(self._a_upper.name, a, self._a_upper), (self._b_floor.name, b, self._b_floor),
                 (self._b_top.name, b, self._b_top)]
 
@@ -135,8 +174,9 @@ class World:
         return self.as_made.surface_offset_um(surface, local_xy_mm)
 
     def surface_under(self, x_mm: float, y_mm: float) -> tuple[float, str, np.ndarray] | None:
-        """The topmost surface on a vertical line at (x, y): (world z mm, name, local point), or None."""
-        a, b = self.a_pose(), self.b_pose()
+        """The topmost surface on a vertical line at (x, y): (world z mm, name, local point), or None; the
+        parts as the LTMI's head on W1 sees them (vibration included)."""
+        a, b = self.seen_poses("w1")
         hits = []
         for pose, surface in ((a, self._a_upper), (b, self._b_floor), (b, self._b_top)):
             hit = vertical_hit(pose, surface, x_mm, y_mm)
@@ -146,9 +186,35 @@ class World:
 
     # --- attachments ---
     def attach_a_to_b(self) -> None:
-        """A stops following W4 and rides on B where it is (bonded, or let go)."""
+        """A stops following W4 and rides on B where it is relative to B now, vibration included (bonded,
+        or let go)."""
         if self._a_on_b is None:
-            self._a_on_b = self.b_pose().relative(self.a_pose())
+            a, b = self._vibrated_poses()
+            self._a_on_b = b.relative(a)
+
+    def shrink_bond(self, fraction: float) -> None:
+        """The glue under the bonded A shrinks by `fraction` of its thickness (0..1): every point of A's lower
+        surface comes closer to B's floor by that share of its own gap, so the gap at A's centre shrinks and
+        A's tilt against B shrinks alike (a plane stays a plane under a scale along B's normal)."""
+        rel = self._a_on_b
+        if rel is None or fraction == 0.0:
+            return
+        keep = 1.0 - fraction
+        origin = rel.origin_mm * np.array([1.0, 1.0, keep])
+        n = rel.normal
+        n_new = unit(np.array([keep * n[0], keep * n[1], n[2]]))
+        axis = np.cross(n, n_new)
+        sin_angle = float(np.linalg.norm(axis))
+        rotation = rel.rotation
+        if sin_angle > 1e-15:
+            angle_deg = math.degrees(math.atan2(sin_angle, float(np.dot(n, n_new))))
+            rotation = rot_axis(axis / sin_angle, angle_deg) @ rel.rotation
+        self._a_on_b = Pose(origin, rotation)
+
+    def shift_a_on_b(self, shift_b_mm: np.ndarray) -> None:
+        """Move the A riding on B by `shift_b_mm` (3,), given in B's frame (a slip in B's plane: z = 0)."""
+        if self._a_on_b is not None:
+            self._a_on_b = Pose(self._a_on_b.origin_mm + np.asarray(shift_b_mm, dtype=float), self._a_on_b.rotation)
 
     def release_a(self, shift_mm: np.ndarray, uncured: bool, by_fault: bool = False) -> None:
         """The sucker lets go (commanded, or `by_fault`: a vacuum loss): A moves by `shift_mm` (world) and
