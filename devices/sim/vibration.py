@@ -74,6 +74,8 @@ class Vibration:
         self._omega = np.zeros((0, n))
         self._decay_s = np.zeros((0, n))
         self._span_s = BURST_SPAN_DECAYS * table.burst_decay_s[1]
+        self._cached_ns: int | None = None
+        self._cached_um = np.zeros((n, 3))
 
     @classmethod
     def quiet(cls) -> Vibration:
@@ -82,16 +84,9 @@ class Vibration:
 
     def displacement_um(self, body: Body, t_ns: int) -> np.ndarray:
         """`body`'s displacement (3,) from its rigid pose at run time `t_ns`, um, world axes."""
-        out = np.zeros(3)
         if not self.on:
-            return out
-        b = _BODY_INDEX[body]
-        t_s = t_ns / NS_PER_S
-        if self._steady_on:
-            out += self._steady_amp_um * np.sin(self._steady_omega[b] * t_s + self._steady_phase[b]).sum(axis=1)
-        if self._bursts_on:
-            out += self._burst_um(b, t_s)
-        return out
+            return np.zeros(3)
+        return self._all_um(t_ns)[_BODY_INDEX[body]].copy()
 
     def displacement_mm(self, body: Body, t_ns: int) -> np.ndarray:
         """`body`'s displacement (3,) at `t_ns`, mm (world axes)."""
@@ -99,25 +94,39 @@ class Vibration:
 
     def relative_mm(self, body: Body, viewer: Body, t_ns: int) -> np.ndarray:
         """How far (3,) `body` is displaced as seen from `viewer` (a sensor on it) at `t_ns`, mm."""
-        if body == viewer:
+        if body == viewer or not self.on:
             return np.zeros(3)
-        return (self.displacement_um(body, t_ns) - self.displacement_um(viewer, t_ns)) / 1000.0
+        d = self._all_um(t_ns)
+        result: np.ndarray = (d[_BODY_INDEX[body]] - d[_BODY_INDEX[viewer]]) / 1000.0
+        return result
 
     def burst_times_s(self, until_s: float) -> np.ndarray:
         """The burst events' times (s) up to `until_s` (drawing further chunks as needed)."""
         self._draw_until(until_s)
         return self._times_s[self._times_s <= until_s].copy()
 
-    def _burst_um(self, b: int, t_s: float) -> np.ndarray:
+    def _all_um(self, t_ns: int) -> np.ndarray:
+        """Every body's displacement (bodies, 3) at `t_ns`, um; the last time's is kept (a frame or a reading
+        asks for several bodies at one time)."""
+        if t_ns == self._cached_ns:
+            return self._cached_um
+        t_s = t_ns / NS_PER_S
+        out = self._steady_amp_um * np.sin(self._steady_omega * t_s + self._steady_phase).sum(axis=2)
+        if self._bursts_on:
+            out += self._bursts_um(t_s)
+        self._cached_ns, self._cached_um = t_ns, out
+        return out
+
+    def _bursts_um(self, t_s: float) -> np.ndarray:
         self._draw_until(t_s)
         times = self._times_s
         i0 = int(np.searchsorted(times, t_s - self._span_s, side="left"))
         i1 = int(np.searchsorted(times, t_s, side="right"))
         if i1 <= i0:
-            return np.zeros(3)
-        s = t_s - times[i0:i1]
-        envelope = self._amp_um[i0:i1, b] * np.exp(-s / self._decay_s[i0:i1, b]) * np.sin(self._omega[i0:i1, b] * s)
-        result: np.ndarray = envelope @ self._direction[i0:i1, b]
+            return np.zeros((len(BODIES), 3))
+        s = (t_s - times[i0:i1])[:, None]
+        envelope = self._amp_um[i0:i1] * np.exp(-s / self._decay_s[i0:i1]) * np.sin(self._omega[i0:i1] * s)
+        result: np.ndarray = np.einsum("mb,mbk->bk", envelope, self._direction[i0:i1])
         return result
 
     def _draw_until(self, t_s: float) -> None:
