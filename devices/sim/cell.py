@@ -64,9 +64,15 @@ class SimCell:
             self.world.sync()
 
         nominal = self.nominal
-        self.w1 = SimStage("w1", config.w1.axes(), nominal.w1_start, clock, rng["w1"], before_command=sync)
-        self.w4 = SimStage("w4", config.w4.axes(), nominal.w4_start, clock, rng["w4"], before_command=sync)
-        self.w5 = SimStage("w5", config.w5.axes(), nominal.w5_start, clock, rng["w5"], before_command=sync)
+        self.w1 = SimStage("w1", config.w1.axes(), nominal.w1_start, clock, rng["w1"], before_command=sync,
+                           motion=config.error_table("motion") if config.source_scale("motion") else None,
+                           motion_rng=self.error_rng["motion"])
+        self.w4 = SimStage("w4", config.w4.axes(), nominal.w4_start, clock, rng["w4"], before_command=sync,
+                           motion=config.error_table("motion") if config.source_scale("motion") else None,
+                           motion_rng=self.error_rng["motion"], drifts=True)
+        self.w5 = SimStage("w5", config.w5.axes(), nominal.w5_start, clock, rng["w5"], before_command=sync,
+                           motion=config.error_table("motion") if config.source_scale("motion") else None,
+                           motion_rng=self.error_rng["motion"])
         self.as_made: AsMadeParts = draw_parts(config.parts, config.error_table("parts"), self.error_rng["parts"],
                                                config.source_scale("parts"))
         self.world = World(config, self.trial, self.w4, self.w5, clock, self.as_made)

@@ -3,6 +3,11 @@
 A stage reports what its controller knows (`position()`: the commanded, quantised path, like a stepper's
 step count); the physics uses `true_position()`, which also carries the repeatability error of the last
 move of each axis. That error is what an open-loop controller cannot see.
+
+Without motion errors (the ideal world, or the source off) an axis moves at constant speed and is on target
+the instant it arrives. With them (`motion`: the paper world, devices.sim.motion) it accelerates and
+decelerates, rings on landing and reports on target only once the ring is within the window, loses motion
+on a reversal, moves a little with the other axes (straightness, crosstalk), and W4 drifts thermally.
 """
 
 from __future__ import annotations
@@ -16,6 +21,8 @@ import numpy as np
 from devices.clock import NS_PER_S, Clock
 from devices.protocols import DeviceError, InterlockError
 from devices.sim.config import AxisConfig
+from devices.sim.error_budget import MotionErrors
+from devices.sim.motion import MotionSegment, StageMotion
 
 Guard = Callable[["SimStage", Mapping[str, float]], None]
 """A check run on every move command with the full new target; raises InterlockError to refuse it."""
@@ -67,6 +74,10 @@ class SimStage:
         rng: draws the landing errors.
         before_command: called before any command changes the motion (lets the physics catch up first).
         guards: interlocks run on every move with the full new target.
+        motion: the motion error table (scaled), or None for a rigid, ideal stage (the ideal world).
+        motion_rng: the motion source's own stream (SimCell.error_rng["motion"]); the stage draws its
+            per-trial errors from it at construction. Needed with `motion`.
+        drifts: the stage drifts thermally against W1 (W4), with `motion`.
     """
 
     def __init__(
@@ -79,6 +90,9 @@ class SimStage:
         *,
         before_command: Callable[[], None] | None = None,
         guards: Sequence[Guard] = (),
+        motion: MotionErrors | None = None,
+        motion_rng: np.random.Generator | None = None,
+        drifts: bool = False,
     ) -> None:
         missing = set(axes) - set(start)
         if missing:
@@ -93,6 +107,14 @@ class SimStage:
         now = clock.now_ns()
         self._targets = {a: float(start[a]) for a in self.axes}
         self._segments = {a: _static(float(start[a]), float(start[a]), now) for a in self.axes}
+        # With motion errors the axes move along MotionSegments instead (and _segments stays unused).
+        self._motion: StageMotion | None = None
+        self._moves: dict[str, MotionSegment] = {}
+        if motion is not None:
+            if motion_rng is None:
+                raise ValueError(f"{name}: expected motion_rng with the motion errors")
+            self._motion = StageMotion(motion, axes, self._targets, now, motion_rng, drifts=drifts)
+            self._moves = {a: MotionSegment.static(float(start[a]), float(start[a]), now) for a in self.axes}
         self._hold_until_ns = 0
         self._stall_at_ns: int | None = None
         self._timeout_at_ns: int | None = None
@@ -116,11 +138,18 @@ class SimStage:
     def position(self) -> dict[str, float]:
         """Reported position of every axis now (mm or deg): the commanded path, quantised targets."""
         t = self._effective_ns(self._clock.now_ns())
+        if self._motion is not None:
+            return {a: self._moves[a].at(t)[0] for a in self.axes}
         return {a: self._segments[a].at(t)[0] for a in self.axes}
 
     def true_position(self, t_ns: int | None = None) -> dict[str, float]:
-        """Physical position of every axis at `t_ns` (default now), including the landing error."""
-        t = self._effective_ns(self._clock.now_ns() if t_ns is None else t_ns)
+        """Physical position of every axis at `t_ns` (default now), including the landing error (and with
+        motion errors the ring, backlash, crosstalk and drift)."""
+        t_real = self._clock.now_ns() if t_ns is None else t_ns
+        t = self._effective_ns(t_real)
+        if self._motion is not None:
+            # Drift is thermal: it goes on with time, also on a stalled stage.
+            return self._motion.true_positions([self._moves[a].at(t) for a in self.axes], t_real)
         return {a: self._segments[a].at(t)[1] for a in self.axes}
 
     def target(self) -> dict[str, float]:
@@ -155,6 +184,43 @@ class SimStage:
         full = {**self._targets, **new}
         for guard in self._guards:
             guard(self, full)
+        longest_s = self._plan_moves(new, now) if self._motion is not None else self._plan_segments(new, now)
+        if self._timeout_at_ns is not None and now >= self._timeout_at_ns and new:
+            self._hold_until_ns = now + round((longest_s + self._timeout_extra_s) * NS_PER_S)
+            self._timeout_at_ns = None
+
+    def is_moving(self) -> bool:
+        """True while any axis travels (or a stage-timeout fault holds the move open)."""
+        now = self._clock.now_ns()
+        if self._stalled(now):
+            return False
+        if now < self._hold_until_ns:
+            return True
+        if self._motion is not None:
+            return any(s.busy(now) for s in self._moves.values())
+        return any(s.fraction(now) < 1.0 for s in self._segments.values())
+
+    def stop(self) -> None:
+        """Stop every axis where it is now (idempotent; works on a stalled stage)."""
+        if self._before_command is not None:
+            self._before_command()
+        now = self._clock.now_ns()
+        t = self._effective_ns(now)
+        for axis in self.axes:
+            if self._motion is not None:
+                # Where the axis truly is, ring included; the ring stops with it (held by the servo).
+                reported, true = self._moves[axis].at(t)
+                self._moves[axis] = MotionSegment.static(reported, true, now)
+                self._targets[axis] = reported
+                continue
+            reported, true = self._segments[axis].at(t)
+            self._segments[axis] = _static(reported, true, now)
+            self._targets[axis] = reported
+        self._hold_until_ns = 0
+
+    # --- internals ---
+    def _plan_segments(self, new: Mapping[str, float], now: int) -> float:
+        """Start the constant-speed moves of the axes in `new` (rigid stage); the longest one's duration, s."""
         longest_s = 0.0
         for axis, value in new.items():
             segment = self._segments[axis]
@@ -170,32 +236,26 @@ class SimStage:
             self._segments[axis] = _Segment(reported, value, true, landing, now, duration_s)
             self._targets[axis] = value
             longest_s = max(longest_s, duration_s)
-        if self._timeout_at_ns is not None and now >= self._timeout_at_ns and new:
-            self._hold_until_ns = now + round((longest_s + self._timeout_extra_s) * NS_PER_S)
-            self._timeout_at_ns = None
+        return longest_s
 
-    def is_moving(self) -> bool:
-        """True while any axis travels (or a stage-timeout fault holds the move open)."""
-        now = self._clock.now_ns()
-        if self._stalled(now):
-            return False
-        if now < self._hold_until_ns:
-            return True
-        return any(s.fraction(now) < 1.0 for s in self._segments.values())
+    def _plan_moves(self, new: Mapping[str, float], now: int) -> float:
+        """Start the moves of the axes in `new` with the motion errors; the longest one's time to on target, s."""
+        assert self._motion is not None
+        longest_s = 0.0
+        for axis, value in new.items():
+            segment = self._moves[axis]
+            reported, true = segment.at(now)
+            if value == self._targets[axis] and not segment.busy(now):
+                continue  # already there: no motion, no new landing error
+            cfg = self._cfg[axis]
+            # The landing error from the stage's own stream, as in the ideal world.
+            landing = value + float(self._rng.normal(0.0, cfg.repeatability_sigma))
+            move = self._motion.plan(axis, reported, value, true, landing, now, cfg.speed_per_s)
+            self._moves[axis] = move
+            self._targets[axis] = value
+            longest_s = max(longest_s, move.duration_s())
+        return longest_s
 
-    def stop(self) -> None:
-        """Stop every axis where it is now (idempotent; works on a stalled stage)."""
-        if self._before_command is not None:
-            self._before_command()
-        now = self._clock.now_ns()
-        t = self._effective_ns(now)
-        for axis in self.axes:
-            reported, true = self._segments[axis].at(t)
-            self._segments[axis] = _static(reported, true, now)
-            self._targets[axis] = reported
-        self._hold_until_ns = 0
-
-    # --- internals ---
     def _stalled(self, now_ns: int) -> bool:
         return self._stall_at_ns is not None and now_ns >= self._stall_at_ns
 
@@ -207,6 +267,8 @@ class SimStage:
 
     def true_speed(self, t_ns: int) -> dict[str, float]:
         """Each axis's true speed at `t_ns` (axis unit/s): constant along a segment, 0 when at rest."""
+        if self._motion is not None:
+            return self._motion_speeds(t_ns)
         out = {}
         for axis, segment in self._segments.items():
             moving = segment.duration_s > 0.0 and segment.fraction(t_ns) < 1.0 and not self._stalled(t_ns)
@@ -214,8 +276,24 @@ class SimStage:
         return out
 
     def next_change_ns(self, t_ns: int) -> int | None:
-        """The next time after `t_ns` at which some axis stops travelling, or None."""
-        ends = [s.end_ns() for s in self._segments.values() if s.end_ns() > t_ns]
+        """The next time after `t_ns` at which some axis stops travelling (with motion errors: ends its
+        profile or its ring, or W4's drift takes a step), or None."""
+        if self._motion is not None:
+            ends = [e for s in self._moves.values() for e in (s.profile_end_ns, s.ring_end_ns) if e > t_ns]
+            drift_ns = self._motion.drift.next_step_ns(t_ns)
+            if drift_ns is not None:
+                ends.append(drift_ns)
+        else:
+            ends = [s.end_ns() for s in self._segments.values() if s.end_ns() > t_ns]
         if self._stall_at_ns is not None and self._stall_at_ns > t_ns:
             ends.append(self._stall_at_ns)
         return min(ends) if ends else None
+
+    def _motion_speeds(self, t_ns: int) -> dict[str, float]:
+        """Upper bounds of each axis's true speed from `t_ns` to the next change (unit/s), motion errors on."""
+        assert self._motion is not None
+        if self._stalled(t_ns):
+            return dict.fromkeys(self.axes, 0.0)
+        moves = [self._moves[a] for a in self.axes]
+        return self._motion.true_speeds([m.true_speed_bound(t_ns) for m in moves],
+                                        [m.reported_speed_bound(t_ns) for m in moves])
