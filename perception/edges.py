@@ -1,9 +1,12 @@
-"""Subpixel angle of the dominant, nearly horizontal straight edge (B's top edge in the front/side views).
+"""Subpixel angle of the dominant, nearly horizontal edge (B's top edge in the front/side views).
 
 Pipeline: a coarse line from column-binned vertical gradients (RANSAC over the strongest peaks, so a
 second edge or a dark object is rejected), then per image column the subpixel peak of the vertical
-derivative near that line, a trimmed least-squares line, and a second pass whose derivative scale is
-matched to the edge's measured blur. Coordinates are full-image px, (u, v) = (column, row).
+derivative near that line, a trimmed least-squares curve v = a + b u + c u^2, and a second pass along it
+whose derivative scale is matched to the edge's measured blur. The curvature term is there because a real
+part's top edge is the outline of its rim: a disc tilted toward the camera shows an elliptic arc (a few px
+of sag across the field for B's 8 mm rim at 1-2 deg), not a line; the angle is the curve's slope at the
+full image's centre column. Coordinates are full-image px, (u, v) = (column, row).
 """
 
 from __future__ import annotations
@@ -39,16 +42,19 @@ _MIN_COLUMN_SHARE = 0.25
 class EdgeFit:
     """A measured straight edge.
 
-    angle_deg: angle from the image u axis, positive toward +v (atan(dv/du)), degrees.
-    rms_px: RMS of the inlier columns' edge positions about the line, px.
-    offset_px: v of the line at the full image's centre column (W - 1) / 2, px.
+    angle_deg: angle from the image u axis at the full image's centre column, positive toward +v
+        (atan(dv/du)), degrees.
+    rms_px: RMS of the inlier columns' edge positions about the fitted curve, px.
+    offset_px: v of the edge at the full image's centre column (W - 1) / 2, px.
     n_points: inlier columns used in the fit.
+    curvature_per_px: c of v = a + b u + c u^2 (1/px; 0 for a straight edge).
     """
 
     angle_deg: float
     rms_px: float
     offset_px: float
     n_points: int
+    curvature_per_px: float = 0.0
 
 
 def _column_peaks(g: np.ndarray, count: int) -> tuple[np.ndarray, np.ndarray]:
@@ -105,14 +111,14 @@ def _coarse_line(img: np.ndarray, polarity: int, max_slope: float) -> tuple[floa
 
 
 def _fine_points(
-    img: np.ndarray, line: tuple[float, float], polarity: int, sigma_px: float, half_px: float
+    img: np.ndarray, curve: tuple[float, float, float], polarity: int, sigma_px: float, half_px: float
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
-    """Per column with a peak: u and subpixel v of the derivative peak within ``half_px`` of the line;
-    also the derivative of the row band searched (rows, columns) and the band's first row."""
+    """Per column with a peak: u and subpixel v of the derivative peak within ``half_px`` of the curve
+    v = a + b u + c u^2; also the derivative of the row band searched (rows, columns) and its first row."""
     h, w = img.shape
-    a, b = line
+    a, b, c = curve
     u = np.arange(w, dtype=float)
-    v_line = a + b * u
+    v_line = a + b * u + c * u * u
     pad = int(math.ceil(half_px + 4.0 * sigma_px + 2.0))
     r0 = max(0, int(math.floor(v_line.min())) - pad)
     r1 = min(h, int(math.ceil(v_line.max())) + pad + 1)
@@ -132,21 +138,22 @@ def _fine_points(
     return cols.astype(float), v, g, r0
 
 
-def _trimmed_line(u: np.ndarray, v: np.ndarray) -> tuple[float, float, np.ndarray]:
-    """Least-squares line v = a + b u with iterative 3-sigma (robust) trimming; (a, b, inlier mask)."""
+def _trimmed_curve(u: np.ndarray, v: np.ndarray) -> tuple[tuple[float, float, float], np.ndarray]:
+    """Least-squares v = a + b u + c u^2 with iterative 3-sigma (robust) trimming; ((a, b, c), inliers)."""
     inl = np.ones(u.size, bool)
-    a = b = 0.0
+    coef = (0.0, 0.0, 0.0)
     for _ in range(10):
-        if inl.sum() < 3:
+        if inl.sum() < 4:
             raise PerceptionError("no_edge", "too few columns agree on one edge")
-        b, a = np.polyfit(u[inl], v[inl], 1)
-        res = v - (a + b * u)
+        c, b, a = np.polyfit(u[inl], v[inl], 2)
+        coef = (float(a), float(b), float(c))
+        res = v - (a + b * u + c * u * u)
         sigma = 1.4826 * float(np.median(np.abs(res[inl])))
         new = np.abs(res) < max(_TRIM_SIGMAS * sigma, _TRIM_FLOOR_PX)
         if np.array_equal(new, inl):
             break
         inl = new
-    return float(a), float(b), inl
+    return coef, inl
 
 
 def _edge_width_px(g: np.ndarray, r0: int, u: np.ndarray, v: np.ndarray) -> float | None:
@@ -196,14 +203,15 @@ def measure_edge_angle(
     img, (u0, v0) = crop(full, roi)
     max_slope = math.tan(math.radians(max_angle_deg))
     a, b, pol = _coarse_line(img, _POLARITY[polarity], max_slope)
+    curve = (a, b, 0.0)
     sigma = _FIRST_SIGMA_PX
     inl = np.zeros(0, bool)
     u = v = np.zeros(0)
     for pass_no in range(2):
-        u, v, g, r0 = _fine_points(img, (a, b), pol, sigma, _SEARCH_HALF_PX if pass_no == 0 else 2.5)
-        if u.size < 3:
+        u, v, g, r0 = _fine_points(img, curve, pol, sigma, _SEARCH_HALF_PX if pass_no == 0 else 2.5)
+        if u.size < 4:
             raise PerceptionError("no_edge", "no edge points near the coarse line")
-        a, b, inl = _trimmed_line(u, v)
+        curve, inl = _trimmed_curve(u, v)
         if pass_no == 0:
             width = _edge_width_px(g, r0, u[inl], v[inl])
             if width is not None:
@@ -214,11 +222,13 @@ def measure_edge_angle(
             "too_few_inliers",
             f"only {share:.0%} of the columns agree on the edge (need {_MIN_COLUMN_SHARE:.0%})",
         )
-    res = v[inl] - (a + b * u[inl])
+    a, b, c = curve
+    res = v[inl] - (a + b * u[inl] + c * u[inl] ** 2)
     centre_u = (full.shape[1] - 1) / 2.0 - u0  # the full image's centre column, in ROI coordinates
     return EdgeFit(
-        angle_deg=math.degrees(math.atan(b)),
+        angle_deg=math.degrees(math.atan(b + 2.0 * c * centre_u)),
         rms_px=math.sqrt(float(np.mean(res**2))),
-        offset_px=a + b * centre_u + v0,
+        offset_px=a + b * centre_u + c * centre_u**2 + v0,
         n_points=int(inl.sum()),
+        curvature_per_px=c,
     )
