@@ -93,6 +93,7 @@ class SimCell:
         # C1's imaging errors (paper world; devices.sim.imaging): each stain's level and contrast are
         # self.imaging.stain_levels / stain_contrasts, in the order of self.trial.stains.
         self.imaging: ImagingTrial = draw_imaging(config, self.error_rng["imaging"], self.trial.stains)
+        self.ltmi.stain_contrasts = self.imaging.stain_contrasts  # a light stain still returns some light
         self._top = TopView(config.c1, self.as_made.parts, config.stains, banks[config.c1.shape], self.imaging,
                             clock)
         # B's rim as made and the side lenses' defocus (paper world): one B, so both views share the draws.
