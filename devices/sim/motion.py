@@ -78,6 +78,14 @@ class Profile:
         peak = math.sqrt(distance * accel)  # triangle
         return cls(distance, peak, accel, 2.0 * peak / accel)
 
+    def speed_bound(self, t_s: float) -> float:
+        """An upper bound of the speed from `t_s` after the start to the end (unit/s): the peak speed until
+        the deceleration begins, then the speed at `t_s` (it only falls from there)."""
+        left_s = self.duration_s - t_s
+        if left_s <= 0.0:
+            return 0.0
+        return min(self.peak_speed, self.accel * left_s)
+
     def share(self, t_s: float) -> float:
         """Share of the distance covered `t_s` after the start (0..1)."""
         if t_s >= self.duration_s or self.distance <= 0.0:
@@ -172,14 +180,17 @@ class MotionSegment:
 
     def reported_speed_bound(self, t_ns: int) -> float:
         """Upper bound of the reported speed from t_ns to the profile's end (unit/s)."""
-        return self.profile.peak_speed if t_ns < self.profile_end_ns else 0.0
+        if t_ns >= self.profile_end_ns:
+            return 0.0
+        return self.profile.speed_bound((t_ns - self.t0_ns) / NS_PER_S)
 
     def true_speed_bound(self, t_ns: int) -> float:
         """Upper bound of the axis's own true speed from t_ns to its next change (unit/s)."""
         if t_ns < self.profile_end_ns:
             if self.profile.distance <= 0.0:
                 return 0.0
-            return abs(self.true_end - self.true_start) * self.profile.peak_speed / self.profile.distance
+            speed = self.profile.speed_bound((t_ns - self.t0_ns) / NS_PER_S)
+            return abs(self.true_end - self.true_start) * speed / self.profile.distance
         if t_ns < self.ring_end_ns:
             return self.ring.speed_bound((t_ns - self.profile_end_ns) / NS_PER_S)
         return 0.0

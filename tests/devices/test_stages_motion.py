@@ -60,6 +60,12 @@ def test_long_move_is_a_trapezoid_short_one_a_triangle() -> None:
     assert shares == sorted(shares)
     assert shares[0] == 0.0
     assert shares[-1] == 1.0
+    for profile in (long, short):
+        ts = np.linspace(0.0, profile.duration_s, 401)
+        travelled = np.array([profile.share(t) for t in ts]) * profile.distance
+        for k in range(len(ts) - 1):  # the bound at t holds for every later step
+            later = np.abs(np.diff(travelled[k:])) / np.diff(ts[k:])
+            assert np.all(later <= profile.speed_bound(ts[k]) * (1 + 1e-9) + 1e-12)
 
 
 def test_two_mm_take_longer_than_at_constant_speed_and_land_on_the_target() -> None:
