@@ -123,9 +123,10 @@ class SimCell:
     # --- what the runner and the evaluator see ---
     def truth(self) -> dict[str, float | int | bool]:
         """Assembly errors now: center_um, depth_um, gap_um, attitude_deg, collisions, released_uncured,
-        bonded, cured (see devices.sim.truth.assembly_truth)."""
+        bonded, cured, and what the cell could not know (A's true thickness and bow, the LTMI's readings'
+        true errors): see devices.sim.truth.assembly_truth."""
         self.world.sync()
-        return assembly_truth(self.config, self.world, self.glue)
+        return assembly_truth(self.config, self.world, self.glue, self.ltmi.true_errors())
 
     def truth_state(self) -> dict[str, float]:
         """Every physical state as plain floats (world mm, unit normals, W positions, dose, flags 0/1)."""

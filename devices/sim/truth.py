@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import math
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -13,18 +13,31 @@ from devices.sim.stages import SimStage
 from devices.sim.world import World
 
 
-def assembly_truth(cfg: SimConfig, world: World, glue: Glue) -> dict[str, float | int | bool]:
+def assembly_truth(cfg: SimConfig, world: World, glue: Glue,
+                   ltmi_errors_um: Sequence[float] = ()) -> dict[str, float | int | bool]:
     """The assembly's errors now.
 
-    center_um: x-y distance between A's inner-circle centre (lower surface) and B's inner-hole centre;
+    center_um: distance of A's inner-circle centre (on its lower surface) from B's hole axis (the line through
+    B's counterbore-floor centre along B's normal);
     gap_um: distance of A's lower-surface centre above B's counterbore floor plane;
     depth_um: gap_um minus the target glue gap; attitude_deg: angle between A's and B's normals;
     collisions: contact episodes of A's lower surface with B; released_uncured (A let go before the cure,
     shifted), lost_by_fault (A came off the sucker by a fault, a vacuum loss, not by a command), bonded, cured.
+    What the cell could not know: a_thickness_um (A's true thickness), a_bow_um (A's true bow), and, given
+    the LTMI's readings' true errors `ltmi_errors_um` (reading minus the true height at the spot's centre),
+    ltmi_readings, ltmi_error_um_max (the largest in magnitude, signed) and ltmi_error_um_rms.
     """
     a, b = world.a_pose(), world.b_pose()
-    center_um = math.hypot(*(a.origin_mm[:2] - b.origin_mm[:2])) * 1000.0
+    offset = a.origin_mm - b.origin_mm
+    center_um = float(np.linalg.norm(offset - np.dot(offset, b.normal) * b.normal)) * 1000.0
     gap_um = world.gap_um()
+    errors = np.asarray(ltmi_errors_um, dtype=float)
+    worst = float(errors[np.argmax(np.abs(errors))]) if errors.size else 0.0
+    unknown: dict[str, float | int | bool] = {
+        "a_thickness_um": float(world.as_made.a_thickness_um), "a_bow_um": float(world.as_made.a_bow_um),
+        "ltmi_readings": int(errors.size), "ltmi_error_um_max": worst,
+        "ltmi_error_um_rms": float(np.sqrt(np.mean(errors**2))) if errors.size else 0.0,
+    }
     return {
         "center_um": float(center_um),
         "depth_um": float(gap_um - cfg.glue.target_gap_um),
@@ -35,6 +48,7 @@ def assembly_truth(cfg: SimConfig, world: World, glue: Glue) -> dict[str, float 
         "lost_by_fault": bool(world.lost_by_fault),
         "bonded": bool(glue.bonded),
         "cured": bool(glue.cured),
+        **unknown,
     }
 
 
