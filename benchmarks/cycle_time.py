@@ -142,7 +142,12 @@ class _TimedStage(_Proxy):
             value = end()
             if value is not None:
                 return int(value)
-        segments = getattr(self._device, "_segments", None)  # a rigid simulated stage: its moves' ends
+        # The simulated stage's own record of its moves (devices.sim.stages): with the motion errors, when each
+        # axis reported on target; rigid, when each axis's move ended.
+        moves = getattr(self._device, "_moves", None)
+        if getattr(self._device, "_motion", None) is not None and isinstance(moves, dict) and moves:
+            return max(int(move.settled_ns) for move in moves.values())
+        segments = getattr(self._device, "_segments", None)
         if isinstance(segments, dict) and segments:
             return max(int(segment.end_ns()) for segment in segments.values())
         return self._rec.clock.now_ns()
