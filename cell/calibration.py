@@ -5,7 +5,8 @@ from the cell's design values (cell.design_values), never from an as-built one.
 - pixel equivalent of the top view: a known W1 move against the image shift of B's hole;
 - LTMI-to-camera offset (dx, dy): the LTMI finds the edges of B's hole (no reading over the hole),
   the camera finds its centre; the search starts from the mount's drawing and covers its tolerance;
-- J1: small W5 rotations against the attitude change seen by C2/C3;
+- J1: W5 tilts of up to +-2 deg about the pose where C2/C3 see B's rim edge-on, against the attitude seen
+  by C2/C3, a robust least-squares fit (cell.j1_calibration);
 - J2: small W4 moves against the image shift of A's inner circle;
 - C2/C3 rotations and pixel sizes: eqs (8)-(19) on a calibration-ball scene (cell.telecentric_routine),
   passed in as a SideViewCalibration.
@@ -15,7 +16,7 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -23,11 +24,12 @@ import numpy as np
 from behaviors.context import Preparation
 from behaviors.params import ProcessParams
 from cell.design_values import C1_DESIGN_UM_PER_PX, LTMI_DESIGN_OFFSET_MM, LTMI_MOUNT_TOLERANCE_MM
+from cell.j1_calibration import J1Steps, edge_on_phis_deg, measure_j1
 from cell.procedures import autofocus, grab, move, read_height_mm
 from devices.clock import Clock
 from devices.protocols import CellDevices
-from perception import circles, edges
-from perception.calibration import CellCalibration
+from perception import circles
+from perception.calibration import CellCalibration, rotation_from_angles
 
 if TYPE_CHECKING:
     from cell.telecentric_routine import SideViewCalibration
@@ -48,6 +50,7 @@ class LtmiOffsetError(RuntimeError):
 class CalibrationSteps:
     """Moves used by the routines (mm, deg) and the design values the searches start from.
 
+    j1: how J1 is sampled and checked (cell.j1_calibration.J1Steps).
     c1_design_um_per_px: C1's design pixel size, um/px (sizes the circle searches before C1 is measured).
     ltmi_design_offset_mm: the LTMI mount's drawing, (dx, dy) mm; ltmi_tolerance_mm: how far the as-built
     offset may be from it (radius, mm), what the edge search covers; ltmi_edge_margin_mm: how far past the
@@ -58,7 +61,7 @@ class CalibrationSteps:
     """
 
     pixel_move_mm: float = 0.4
-    j1_move_deg: float = 0.4
+    j1: J1Steps = field(default_factory=J1Steps)
     j2_move_mm: float = 0.05
     c1_design_um_per_px: float = C1_DESIGN_UM_PER_PX
     ltmi_design_offset_mm: tuple[float, float] = LTMI_DESIGN_OFFSET_MM
@@ -153,26 +156,6 @@ def ltmi_offset_mm(devices: CellDevices, clock: Clock, b_centre_mm: np.ndarray, 
     return float(offset[0]), float(offset[1])
 
 
-def _view_attitudes(devices: CellDevices, clock: Clock) -> np.ndarray:
-    front = edges.measure_edge_angle(grab(devices.c2, clock))
-    side = edges.measure_edge_angle(grab(devices.c3, clock))
-    return np.array([90.0 - front.angle_deg, 90.0 - side.angle_deg])
-
-
-def jacobian_j1(devices: CellDevices, clock: Clock, step_deg: float) -> np.ndarray:
-    """J1 (eq 20): d(phi_x, phi_y) / d(theta_x, theta_y) of W5, from +-`step_deg` moves."""
-    start = devices.w5.position()
-    columns = []
-    for axis in ("theta_x", "theta_y"):
-        move(devices.w5, clock, {axis: start[axis] + step_deg})
-        plus = _view_attitudes(devices, clock)
-        move(devices.w5, clock, {axis: start[axis] - step_deg})
-        minus = _view_attitudes(devices, clock)
-        move(devices.w5, clock, {axis: start[axis]})
-        columns.append((plus - minus) / (2 * step_deg))
-    return np.column_stack(columns)
-
-
 def jacobian_j2(devices: CellDevices, clock: Clock, radius_mm: float, um_per_px: float, step_mm: float) -> np.ndarray:
     """J2 (eq 21): image motion of A's inner circle (um) per W4 x, y motion (um)."""
     start = devices.w4.position()
@@ -206,8 +189,9 @@ def calibrate_cell(devices: CellDevices, clock: Clock, prep: Preparation, proces
     b_centre_mm = np.array([w1["x"], w1["y"]]) + (b_px - _image_centre(image.shape)) * um_per_px / 1000.0
     say("LTMI offset from B's hole edges")
     offset = ltmi_offset_mm(devices, clock, b_centre_mm, process.b_hole_radius_mm, steps)
-    say("J1 from W5 rotations")
-    j1 = jacobian_j1(devices, clock, steps.j1_move_deg)
+    say("J1 from W5 tilts about B's rim edge-on in C2/C3")
+    edge_on = edge_on_phis_deg(rotation_from_angles(*views.beta_c2_deg), rotation_from_angles(*views.beta_c3_deg))
+    j1 = measure_j1(devices, clock, steps.j1, centre_phi_deg=edge_on, progress=say).j1
     say("J2 from W4 moves, top view over A")
     move(devices.w1, clock, {"x": prep.a_center_xy_mm[0], "y": prep.a_center_xy_mm[1], "z": prep.a_top_z_mm})
     autofocus(devices.w1, devices.c1, clock, prep.a_top_z_mm)

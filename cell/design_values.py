@@ -28,3 +28,16 @@ LTMI_MOUNT_TOLERANCE_MM = 0.4
 """How far the as-built spot may sit from the drawing's, mm (radius): the brackets, clamps and the lens's
 optic axis against its barrel add up to a few tenths of a mm. The offset search is built to cover it: its
 start (B's hole centre by the drawing's offset) must lie inside B's hole (radius 0.5 mm)."""
+
+J1_DESIGN = ((1.0, 0.0), (0.0, 1.0))
+"""J1 (eq 20) by design: W5's theta_x and theta_y are built parallel to C3's y and C2's x axes (the paper:
+"substantially parallel"; its J1 ~ I), so each view's attitude follows its own tilt axis one to one."""
+
+J1_DESIGN_TOLERANCE = 0.1
+"""How far (per element) a measured J1 may be from J1_DESIGN: mounting W5 and the views within a degree or
+two of their drawing gives cross terms of a few hundredths (tan 2 deg = 0.035) and a goniometer's scale is
+its own to a few tenths of a per cent; 0.1 (a 6 deg misalignment) means the measurement, not the machine,
+is wrong."""
+
+W5_TILT_TRAVEL_DEG = 5.0
+"""W5's tilt travel, +- deg about zero on theta_x and theta_y (the goniometer's soft limits)."""
