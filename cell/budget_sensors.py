@@ -4,9 +4,11 @@ The referee of `cell budget` (truth is allowed here, never in behaviors/). Per t
 `SimCell` of the given config at its start pose:
 
 - B's attitude from the side views: one C2 and one C3 frame, each judged by the leaf that measures B's
-  attitude (`MeasureBAttitude.judge`: `perception.edges.measure_edge_angle`, phi = 90 - edge angle), against
-  B's true normal seen through each camera's TRUE rotation (`perception.attitude.view_attitudes_deg`, eqs
-  4-7): `b_attitude_error_deg`, one value per view (deg).
+  attitude (`MeasureBAttitude.judge`: `perception.edges.measure_edge_angle`, phi = 90 - edge angle); B's
+  normal reconstructed from the two phis through the CALIBRATED camera rotations (the inverse of eqs 4-7,
+  `normal_from_view_attitudes`), so the calibration's residuals count as in the paper; the error is its
+  angle from B's true normal: `b_attitude_error_deg`, one value per trial (deg). A fit the leaf would refuse
+  is still measured (the count of refusals is kept).
 - A's and B's centres from the top view: C1 placed over each by truth, focused by truth (W1 z on A's true
   upper surface, on B's true counterbore floor), the frame judged by the leaves' circle fit
   (`MeasureCircle.judge`, the radius windows of FindACentre / FindBCentre) and converted with the calibrated
@@ -35,7 +37,7 @@ from cell.config import CellConfig
 from devices.clock import SimClock
 from devices.sim import SimCell
 from devices.sim.stages import SimStage
-from perception.attitude import guide_points_mm, view_attitudes_deg
+from perception.attitude import guide_points_mm, tilt_between_deg
 from perception.calibration import CellCalibration
 
 SENSOR_KEYS = ("ltmi_error_um", "b_attitude_error_deg", "a_center_error_um", "b_center_error_um")
@@ -63,20 +65,33 @@ def _grab(sim: SimCell, clock: SimClock, camera: str) -> np.ndarray:
     return cam.read_frame().image
 
 
-def _side_view_errors(sim: SimCell, clock: SimClock, cal: CellCalibration, process: ProcessParams) -> list[float]:
-    """|measured phi - true phi| of each side view (deg), B at its start pose."""
+def normal_from_view_attitudes(phi_deg: tuple[float, float], R_c2_w1: np.ndarray, R_c3_w1: np.ndarray) -> np.ndarray:
+    """The unit normal (n_z > 0, W1 frame) that shows attitudes (phi_x, phi_y) in C2 and C3: the inverse of
+    eqs (4)-(7), `perception.attitude.view_attitudes_deg`. Each view fixes one plane the normal lies in."""
+    t2 = math.tan(math.radians(90.0 - phi_deg[0]))  # n_xC2 / n_zC2
+    t3 = math.tan(math.radians(90.0 - phi_deg[1]))  # n_yC3 / n_zC3
+    n = np.cross(R_c2_w1[0] - t2 * R_c2_w1[2], R_c3_w1[1] - t3 * R_c3_w1[2])
+    n = n / np.linalg.norm(n)
+    return n if n[2] > 0 else -n
+
+
+def _side_view_errors(sim: SimCell, clock: SimClock, cal: CellCalibration, process: ProcessParams) -> tuple[
+        list[float], int]:
+    """B's attitude error (deg): the angle between B's normal as the cell reconstructs it from one C2 and one
+    C3 frame (its edge fits and its CALIBRATED camera rotations, so calibration residuals count) and B's true
+    normal, B at its start pose; and how many of the two fits the leaf would refuse (a refused fit is still
+    measured: the error says how wrong it would have been)."""
     leaf = MeasureBAttitude("BudgetMeasureBAttitude")
     images = {name: _grab(sim, clock, name) for name in ("c2", "c3")}
     sim.world.sync()
     normal = sim.world.b_pose().normal
-    # The cameras' TRUE rotations (what the simulator renders with), not the calibrated ones.
-    true_phi = view_attitudes_deg(normal, sim._front.rotation, sim._side.rotation)
-    errors = []
-    for name, truth_deg in zip(("c2", "c3"), true_phi, strict=True):
-        judgement = leaf.judge(images[name], cal, process)
-        if judgement.ok:
-            errors.append(abs(float(judgement.result["phi_deg"]) - truth_deg))
-    return errors
+    judgements = [leaf.judge(images[name], cal, process) for name in ("c2", "c3")]
+    refused = sum(not j.ok for j in judgements)
+    if any("phi_deg" not in j.result for j in judgements):
+        return [], refused
+    phis = (float(judgements[0].result["phi_deg"]), float(judgements[1].result["phi_deg"]))
+    measured = normal_from_view_attitudes(phis, cal.R_c2_w1, cal.R_c3_w1)
+    return [tilt_between_deg(measured, normal)], refused
 
 
 def _a_upper_centre_mm(sim: SimCell) -> np.ndarray:
@@ -147,7 +162,7 @@ def measure_sensors(config: CellConfig, seed: int) -> dict[str, Any]:
     sim = SimCell(config.sim, seed, clock)
     process = config.process
     cal = load_calibration(config.run.calibration_file)
-    attitude = _side_view_errors(sim, clock, cal, process)
+    attitude, attitude_refused = _side_view_errors(sim, clock, cal, process)
     a_truth = _a_upper_centre_mm(sim)
     r_in, r_hole = process.a_inner_radius_mm, process.b_hole_radius_mm
     a_err = _centre_error_um(sim, clock, cal, process, a_truth, (0.85 * r_in, 1.15 * r_in))
@@ -159,6 +174,6 @@ def measure_sensors(config: CellConfig, seed: int) -> dict[str, Any]:
         "b_attitude_error_deg": attitude,
         "a_center_error_um": [a_err] if a_err is not None else [],
         "b_center_error_um": [b_err] if b_err is not None else [],
-        "rejected": {"ltmi_error_um": 5 - len(ltmi), "b_attitude_error_deg": 2 - len(attitude),
+        "rejected": {"ltmi_error_um": 5 - len(ltmi), "b_attitude_error_deg": attitude_refused,
                      "a_center_error_um": int(a_err is None), "b_center_error_um": int(b_err is None)},
     }
