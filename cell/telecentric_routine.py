@@ -37,7 +37,12 @@ from cell.procedures import grab, move
 from devices.clock import Clock
 from devices.sim import SimCell
 from perception import circles
-from perception.calibration import TelecentricCalibration, angles_from_rotation_deg, calibrate_telecentric
+from perception.calibration import (
+    TelecentricCalibration,
+    angles_from_rotation_deg,
+    calibrate_telecentric,
+    project_telecentric,
+)
 from perception.errors import PerceptionError
 
 log = logging.getLogger(__name__)
@@ -67,17 +72,23 @@ class BallCalibrationSteps:
 
     w1_centre_mm: the W1 position at which the ball is mounted to sit near the middle of the common field
     of C2 and C3 (W1's nominal start over A; devices.sim.config.BallSceneConfig documents the same).
-    The grid is `levels` points per axis over +-`half_span_mm` about it (27 for 3: not coplanar).
+    The grid is `levels` points per axis over +-`half_span_mm` about it (27 for 3: not coplanar); 0.7 mm
+    keeps the ball (radius 0.15 mm, its mount known to ~0.15 mm) inside the views' 2.56 mm high field and
+    within the side lenses' +-1 mm depth of field, and W1's 0.3 um repeatability weighs 1.4 times less on the
+    angles than over +-0.5 mm.
     ball_radius_mm and design_um_per_px: the ball's nominal radius and the side views' design pixel size,
     which only size the search for the ball's silhouette (each view's pixel size is measured, see
     `view_pixel_um`). approach_mm: every point is approached from this far below on all three axes, so
     each axis lands afresh (independent repeatability errors, one approach direction) at every point.
     max_rms_px: a fit with a larger RMS image residual is refused. max_anisotropy: a view whose two image
     axes' scales differ (or whose axes are skewed) by more than this share is refused (not orthographic).
+    reject_factor, reject_floor_px: a point whose image residual exceeds reject_factor times the median
+    residual (4 medians of a 2-D normal residual are 3.4 sigma) and reject_floor_px is dropped and the view
+    fitted again (a frame caught in a vibration burst, a point W1 did not land on).
     """
 
     w1_centre_mm: tuple[float, float, float] = (3.0, 2.0, 1.53)
-    half_span_mm: float = 0.5
+    half_span_mm: float = 0.7
     levels: int = 3
     ball_radius_mm: float = 0.15
     design_um_per_px: float = SIDE_VIEW_DESIGN_UM_PER_PX
@@ -85,6 +96,8 @@ class BallCalibrationSteps:
     max_rms_px: float = 0.5
     max_anisotropy: float = 0.01
     min_points: int = 12
+    reject_factor: float = 4.0
+    reject_floor_px: float = 0.05
 
 
 @dataclass(frozen=True)
@@ -187,15 +200,43 @@ def calibrate_views(sim: SimCell, clock: Clock, progress: Callable[[str], object
         if m < steps.min_points:
             raise BallCalibrationError(
                 "too_few_ball_points", f"{view} found the ball at {m} positions, need {steps.min_points}")
-        pixel_um = _measured_pixel_um(view, np.array(world[view]), np.array(image[view]), steps)
-        beta, fit = solve_view(view, np.array(world[view]), np.array(image[view]), 1000.0 / pixel_um)
+        pixel_um, beta, fit, kept = _robust_view_fit(view, np.array(world[view]), np.array(image[view]), steps)
         if not (fit.rms_px <= steps.max_rms_px and all(math.isfinite(b) for b in beta)):
             raise BallCalibrationError(
                 "poor_fit", f"{view}: RMS image residual {fit.rms_px:.3f} px > {steps.max_rms_px} px")
         betas[view], pixels_um[view] = beta, pixel_um
         say(f"  {view}: {pixel_um:.4f} um/px, beta = ({beta[0]:.3f}, {beta[1]:.3f}, {beta[2]:.3f}) deg from "
-            f"{m} points, RMS residual {fit.rms_px:.3f} px, {fit.iterations} LM steps")
+            f"{kept} points ({m - kept} rejected), RMS residual {fit.rms_px:.3f} px, {fit.iterations} LM steps")
     return SideViewCalibration(betas["c2"], betas["c3"], pixels_um["c2"], pixels_um["c3"])
+
+
+def point_residuals_px(view: View, world_mm: np.ndarray, image_px: np.ndarray, k_px_per_mm: float,
+                       fit: TelecentricCalibration) -> np.ndarray:
+    """Each point's image residual (m,) px under `solve_view`'s fit `fit` (its N = P R P^T frame)."""
+    P = VIEW_AXES[view]
+    projected = project_telecentric(np.asarray(world_mm, dtype=float) @ P.T, fit.beta_deg, fit.p_mm, k_px_per_mm)
+    return np.linalg.norm(projected - np.asarray(image_px, dtype=float) * np.array([1.0, -1.0]), axis=1)
+
+
+def _robust_view_fit(view: View, world: np.ndarray, image: np.ndarray, steps: BallCalibrationSteps
+                     ) -> tuple[float, Beta, TelecentricCalibration, int]:
+    """(pixel um, beta, fit, points kept) of one view: fitted, points beyond the rejection threshold
+    dropped, fitted again until no point changes side (at most 5 rounds)."""
+    keep = np.ones(len(world), bool)
+    for _ in range(5):
+        pixel_um = _measured_pixel_um(view, world[keep], image[keep], steps)
+        k_px_per_mm = 1000.0 / pixel_um
+        beta, fit = solve_view(view, world[keep], image[keep], k_px_per_mm)
+        residual = point_residuals_px(view, world, image, k_px_per_mm, fit)
+        limit = max(steps.reject_factor * float(np.median(residual[keep])), steps.reject_floor_px)
+        new_keep = residual <= limit
+        if np.array_equal(new_keep, keep):
+            break
+        if new_keep.sum() < steps.min_points:
+            raise BallCalibrationError("too_few_ball_points", f"{view}: {int(new_keep.sum())} points within "
+                                                              f"{limit:.3f} px of the fit, need {steps.min_points}")
+        keep = new_keep
+    return pixel_um, beta, fit, int(keep.sum())
 
 
 def _measured_pixel_um(view: View, world: np.ndarray, image: np.ndarray, steps: BallCalibrationSteps) -> float:

@@ -62,7 +62,7 @@ def test_grid_is_three_dimensional_and_visits_every_point_once() -> None:
     assert len(points) == 27
     assert len({tuple(p) for p in points}) == 27
     assert np.linalg.matrix_rank(points - points.mean(axis=0)) == 3  # not coplanar
-    assert np.abs(points - np.array(steps.w1_centre_mm)).max() == pytest.approx(0.5)
+    assert np.abs(points - np.array(steps.w1_centre_mm)).max() == pytest.approx(0.7)
 
 
 @pytest.mark.parametrize("kind", ["c2", "c3"])
@@ -162,3 +162,37 @@ def test_no_ball_in_view_fails_and_switches_the_scene_off() -> None:
         calibrate_views(sim, clock, steps=BallCalibrationSteps(levels=2))
     assert caught.value.reason == "too_few_ball_points"
     assert not sim.ball_scene
+
+
+def rotations_against_w1s_axes(sim: SimCell, steps: BallCalibrationSteps) -> tuple[tuple, tuple]:
+    """Truth: each view's rotation against W1's as-built axes. The motion source's straightness/crosstalk
+    moves W1's true position by up to 1 um per mm of another axis's travel: a linear map of the reported
+    position, whose rotation part (up to ~0.06 deg) no ball scene can tell from the camera's own rotation.
+    It is what the controller needs (A's normal is measured along the same W1 axes). The ball's images of
+    the grid's true positions, fitted against the reported ones, give it."""
+    motion = sim.w1._motion
+    axes = ("x", "y", "z")
+    crosstalk = np.array([[motion.crosstalk(a, b) if (motion and a != b) else 0.0 for b in axes] for a in axes])
+    start = np.array([sim.w1.position()[a] for a in axes])
+    reported = np.array([[t[a] for a in axes] for t in grid_targets(steps)])
+    true = reported + (reported - start) @ crosstalk.T + np.asarray(sim.config.ball.mount_offset_mm)
+    out = []
+    for kind, view in (("c2", sim._front), ("c3", sim._side)):
+        image = np.array([view.project_px(p) for p in true])
+        out.append(solve_view(kind, reported, image, 400.0)[0])  # type: ignore[arg-type]
+    return out[0], out[1]
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_rotations_against_w1s_as_built_axes_on_the_paper_world(seed: int) -> None:
+    """On the paper world the routine measures each view against W1's axes as they move, to TOL_DEG (seeds
+    0 and 1 are 0.058 and 0.062 deg from the views' rotations against the world: W1's crosstalk, see
+    test_recovers_the_true_rotations_on_the_default_sim)."""
+    clock = SimClock()
+    sim = SimCell(CFG, seed, clock)
+    want_c2, want_c3 = rotations_against_w1s_axes(sim, BallCalibrationSteps())
+    lines: list[str] = []
+    views = calibrate_views(sim, clock, progress=lines.append)
+    assert views.beta_c2_deg == pytest.approx(want_c2, abs=TOL_DEG)
+    assert views.beta_c3_deg == pytest.approx(want_c3, abs=TOL_DEG)
+    assert any("rejected" in line for line in lines)
