@@ -37,7 +37,8 @@ class ImagingTrial:
         stain_contrasts: each stain's contrast, 1 - its level / A's level (the LTMI's dropout criterion).
         illumination: the extra unevenness, (rows, cols) float32 factor about 1 (fixed to C1), or None.
         light_drift_per_min: the light level's drift (share per minute of sim time).
-        texture_a, texture_b: A's and B's reflectance textures, or None.
+        texture: the faces' reflectance texture (A and B read it half a tile apart: see
+            devices.sim.views.TopView), or None.
     """
 
     on: bool
@@ -45,8 +46,7 @@ class ImagingTrial:
     stain_contrasts: tuple[float, ...]
     illumination: np.ndarray | None = None
     light_drift_per_min: float = 0.0
-    texture_a: SurfaceTexture | None = None
-    texture_b: SurfaceTexture | None = None
+    texture: SurfaceTexture | None = None
 
     def light_factor(self, t_s: float) -> float:
         """The drifting light level at `t_s` s of sim time after the cell's start (1 at the start, >= 0)."""
@@ -86,11 +86,11 @@ def draw_imaging(cfg: SimConfig, rng: np.random.Generator, stains: Sequence[Stai
         levels = tuple(cfg.stains.level for _ in stains)
         return ImagingTrial(False, levels, stain_contrasts(levels, a_level))
     table = cfg.error_table("imaging")
-    stain_rng, light_rng, a_rng, b_rng = rng.spawn(4)
+    stain_rng, light_rng, texture_rng = rng.spawn(3)
     lo, hi = table.stain_level
     levels = tuple(float(v) for v in stain_rng.uniform(lo, hi, size=len(stains)))
     illumination = uneven_illumination(cfg.c1.shape, table.illumination_unevenness, light_rng)
     drift = float(light_rng.uniform(-table.light_drift_per_min, table.light_drift_per_min))
-    textures = [SurfaceTexture(r, table.texture_contrast, table.texture_scale_um, cfg.c1.um_per_px)
-                if table.texture_contrast > 0.0 else None for r in (a_rng, b_rng)]
-    return ImagingTrial(True, levels, stain_contrasts(levels, a_level), illumination, drift, *textures)
+    texture = (SurfaceTexture(texture_rng, table.texture_contrast, table.texture_scale_um, cfg.c1.um_per_px)
+               if table.texture_contrast > 0.0 else None)
+    return ImagingTrial(True, levels, stain_contrasts(levels, a_level), illumination, drift, texture)

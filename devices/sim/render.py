@@ -156,7 +156,7 @@ def paint_ring(
                 if texture is None:
                     img[a:b, lo:hi] = lvl
                 else:
-                    np.multiply(texture.block(a, b, lo, hi), lvl, out=img[a:b, lo:hi])
+                    texture.fill(img, a, b, lo, hi, lvl)
         dv = np.arange(a, b, dtype=np.float32) - np.float32(vc)
         for lo, hi in _subtract(o_lo, o_hi, known):
             dx_near, dx_far = _span_distances(lo, hi - 1, uc)

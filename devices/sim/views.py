@@ -8,6 +8,7 @@ telecentric calibration, the calibration ball's.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -23,9 +24,13 @@ from devices.sim.render import (
     illumination_field,
     paint_ring,
     paint_spot_on_ring,
+    ramp_width_px,
 )
-from devices.sim.texture import PlacedTexture
+from devices.sim.texture import TILE_PX, PlacedTexture
 from devices.sim.trial import Stain
+
+MIN_TEXTURE_RMS_LEVELS = 0.5
+"""A face's texture under this rms (grey levels) is drawn flat (imaging source)."""
 
 
 def defocus_sigma_px(cfg: TopCameraConfig, dz_um: float) -> float:
@@ -41,6 +46,11 @@ def defocus_sigma_px(cfg: TopCameraConfig, dz_um: float) -> float:
     else:
         sigma = cfg.sigma_at_dof_px + cfg.blur_px_per_um * (a - dof)
     return min(sigma, cfg.sigma_max_px)
+
+
+def _margin_px(sigma_px: float) -> float:
+    """How far from a shape's edge its blur reaches (px), as paint_ring computes it."""
+    return 0.5 * ramp_width_px(sigma_px) + 0.5
 
 
 class TopView:
@@ -69,19 +79,31 @@ class TopView:
 
     def _textures(
         self, b_anchor: tuple[float, float], s_top: float, s_floor: float, a_anchor: tuple[float, float],
-        s_a: float,
+        s_a: float, k: float,
     ) -> tuple[PlacedTexture | None, PlacedTexture | None, PlacedTexture | None]:
-        """B's top, B's floor and A's face textures placed in this frame (None: flat)."""
-        im = self._imaging
+        """B's top, B's floor and A's face textures placed in this frame (None: flat).
+
+        A face so far out of focus that its texture's rms is under MIN_TEXTURE_RMS_LEVELS is drawn flat:
+        below the 8-bit step and a tenth of the noise, it would cost a frame-sized product for nothing.
+        """
+        im, cfg = self._imaging, self._cfg
         if im is None:
             return None, None, None
-        tb, ta = im.texture_b, im.texture_a
-        shape = self._cfg.shape
-        # B's top and floor are two faces of one part: one anchor (its floor centre), each its own blur.
-        top = PlacedTexture(tb.tile(s_top), b_anchor, shape) if tb is not None else None
-        floor = PlacedTexture(tb.tile(s_floor), b_anchor, shape) if tb is not None else None
-        face = PlacedTexture(ta.tile(s_a), a_anchor, shape) if ta is not None else None
-        return top, floor, face
+        def placed(blur_px: float, level: float, anchor: tuple[float, float]) -> PlacedTexture | None:
+            tex = im.texture
+            if tex is None or tex.rms(blur_px) * level * k < MIN_TEXTURE_RMS_LEVELS:
+                return None
+            return PlacedTexture(tex.tile(blur_px), anchor)
+
+        # One texture field serves both parts, so that one set of blur levels is computed per trial: A reads
+        # it about the tile's centre, B half a tile (1.8 mm in x and in y) away from it. Both read the same
+        # place of the field at a frame point only when their centres are exactly that far apart, so they
+        # are two independent surfaces to anything this cell measures. B's top and floor are two faces of one
+        # part: one anchor (its floor centre), each its own blur.
+        b_shifted = (b_anchor[0] + TILE_PX / 2, b_anchor[1] + TILE_PX / 2)
+        return (placed(s_top, cfg.b_top_level, b_shifted),
+                placed(s_floor, cfg.b_floor_level, b_shifted),
+                placed(s_a, cfg.a_level, a_anchor))
 
     def _light_drift(self) -> float:
         if self._imaging is None or self._clock is None:
@@ -117,8 +139,16 @@ class TopView:
         s_top, s_floor = sigma(top), sigma(floor)
         upper = a.origin_mm + parts.a_thickness_mm * a.normal if a is not None else floor
         s_a = sigma(upper)
-        tex_top, tex_floor, tex_a = self._textures(px(floor), s_top, s_floor, px(upper), s_a)
-        paint_ring(img, *px(top), parts.b_outer_radius_mm / mm_per_px, None, s_top, cfg.b_top_level * k, tex_top)
+        tex_top, tex_floor, tex_a = self._textures(px(floor), s_top, s_floor, px(upper), s_a, k)
+        top_hole_px = None
+        if tex_top is not None:
+            # Textured, B's top skips what the floor's fill surely covers (values there are overwritten):
+            # it then costs a ring, not the whole frame.
+            gap = math.dist(px(top), px(floor)) + _margin_px(s_top) + _margin_px(s_floor) + 1.0
+            hole = parts.b_counterbore_radius_mm / mm_per_px - gap
+            top_hole_px = hole if hole > 8.0 else None
+        paint_ring(img, *px(top), parts.b_outer_radius_mm / mm_per_px, top_hole_px, s_top, cfg.b_top_level * k,
+                   tex_top)
         paint_ring(img, *px(floor), parts.b_counterbore_radius_mm / mm_per_px, None, s_floor,
                    cfg.b_floor_level * k, tex_floor)
         paint_ring(img, *px(floor), parts.b_hole_radius_mm / mm_per_px, None, s_floor, cfg.b_hole_level * k)

@@ -123,14 +123,18 @@ def test_texture_is_the_same_surface_at_every_focus() -> None:
 
 def test_placed_texture_wraps_the_periodic_tile() -> None:
     tile = np.arange(TILE_PX * TILE_PX, dtype=np.float32).reshape(TILE_PX, TILE_PX)
-    placed = PlacedTexture(tile, (100.4, -20.6), (1024, 1280))  # anchor rounds to (100, -21)
+    placed = PlacedTexture(tile, (100.4, -20.6))  # anchor rounds to (100, -21)
     def reference(r0: int, r1: int, c0: int, c1: int) -> np.ndarray:
         rows = (np.arange(r0, r1) + 21 + TILE_PX // 2) % TILE_PX
         cols = (np.arange(c0, c1) - 100 + TILE_PX // 2) % TILE_PX
         return tile[np.ix_(rows, cols)]
     for box in ((0, 50, 1000, 1280), (480, 1024, 0, 700), (0, 1024, 0, 1280), (10, 20, 30, 40)):
         assert np.array_equal(placed.block(*box), reference(*box))
-    near = PlacedTexture(tile, (600.0, 500.0), (1024, 1280))
+        img = np.zeros((1024, 1280), np.float32)
+        placed.fill(img, *box, np.float32(2.0))
+        r0, r1, c0, c1 = box
+        assert np.array_equal(img[r0:r1, c0:c1], 2.0 * reference(*box))
+    near = PlacedTexture(tile, (600.0, 500.0))
     assert np.shares_memory(near.block(100, 900, 200, 1000), tile)  # a part's own disc: a view, no copy
 
 
