@@ -18,8 +18,10 @@ errors of tens of per cent. So:
   edge search's +-10 deg, W5 within its travel), every point approached from below (one direction, as a
   goniometer with play needs);
 - several frames per point, their median per view (a frame whose edge fit locks on another feature drops out);
-- per view, phi = c + J row . (theta - centre) fitted by least squares over all the points of both arms,
-  points beyond `reject_sigmas` robust sigmas of the residuals rejected and the fit repeated;
+- per view, phi = c + J row . d + v . |d| (d = theta - centre; v, the V of the edge's error about edge-on,
+  is modelled so that it is neither taken for an outlier nor left in the residuals) fitted by least squares
+  over all the points of both arms, points beyond `reject_sigmas` robust sigmas of the residuals rejected
+  and the fit repeated;
 - the fit's RMS residual, rejected points and each element's standard error reported; a fit too poor, too
   uncertain, or a J1 beyond the design tolerance of the identity is refused with a named reason.
 """
@@ -136,16 +138,16 @@ def pattern_deg(centre: tuple[float, float], steps: J1Steps) -> list[tuple[float
 
 def fit_j1(theta_deg: np.ndarray, phi_deg: np.ndarray, centre: tuple[float, float], steps: J1Steps) -> J1Fit:
     """J1 from W5 tilts (m, 2) and measured phis (m, 2; NaN where a view found no edge), per view a robust
-    least-squares plane; refused (J1CalibrationError) when the points do not support it."""
+    least-squares fit (with the V term); refused (J1CalibrationError) when the points do not support it."""
     theta = np.asarray(theta_deg, dtype=float) - np.asarray(centre, dtype=float)
     rows, errors, rms, inliers, rejected = [], [], [], [], []
     for view, name in enumerate(("C2", "C3")):
         ok = np.isfinite(phi_deg[:, view])
         x, y = theta[ok], np.asarray(phi_deg, dtype=float)[ok, view]
-        design = np.column_stack([np.ones(len(x)), x])
+        design = np.column_stack([np.ones(len(x)), x, np.abs(x)])
         keep = np.ones(len(x), bool)
         for _ in range(10):
-            if keep.sum() < 3:
+            if keep.sum() < design.shape[1]:
                 break
             coef, *_ = np.linalg.lstsq(design[keep], y[keep], rcond=None)
             residual = y - design @ coef
@@ -161,11 +163,11 @@ def fit_j1(theta_deg: np.ndarray, phi_deg: np.ndarray, centre: tuple[float, floa
                                                        f"theta_x/theta_y arms, need {steps.min_points} each")
         coef, *_ = np.linalg.lstsq(design[keep], y[keep], rcond=None)
         residual = y[keep] - design[keep] @ coef
-        dof = max(int(keep.sum()) - 3, 1)
+        dof = max(int(keep.sum()) - design.shape[1], 1)
         variance = float(residual @ residual) / dof
         covariance = variance * np.linalg.inv(design[keep].T @ design[keep])
-        rows.append(coef[1:])
-        errors.append(np.sqrt(np.diag(covariance))[1:])
+        rows.append(coef[1:3])
+        errors.append(np.sqrt(np.diag(covariance))[1:3])
         rms.append(float(np.sqrt(np.mean(residual ** 2))))
         inliers.append(int(keep.sum()))
         rejected.append(int((~keep).sum()))
