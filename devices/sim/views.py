@@ -8,7 +8,6 @@ telecentric calibration, the calibration ball's.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -24,7 +23,6 @@ from devices.sim.render import (
     illumination_field,
     paint_ring,
     paint_spot_on_ring,
-    ramp_width_px,
 )
 from devices.sim.texture import TILE_PX, PlacedTexture
 from devices.sim.trial import Stain
@@ -46,11 +44,6 @@ def defocus_sigma_px(cfg: TopCameraConfig, dz_um: float) -> float:
     else:
         sigma = cfg.sigma_at_dof_px + cfg.blur_px_per_um * (a - dof)
     return min(sigma, cfg.sigma_max_px)
-
-
-def _margin_px(sigma_px: float) -> float:
-    """How far from a shape's edge its blur reaches (px), as paint_ring computes it."""
-    return 0.5 * ramp_width_px(sigma_px) + 0.5
 
 
 class TopView:
@@ -140,15 +133,7 @@ class TopView:
         upper = a.origin_mm + parts.a_thickness_mm * a.normal if a is not None else floor
         s_a = sigma(upper)
         tex_top, tex_floor, tex_a = self._textures(px(floor), s_top, s_floor, px(upper), s_a, k)
-        top_hole_px = None
-        if tex_top is not None:
-            # Textured, B's top skips what the floor's fill surely covers (values there are overwritten):
-            # it then costs a ring, not the whole frame.
-            gap = math.dist(px(top), px(floor)) + _margin_px(s_top) + _margin_px(s_floor) + 1.0
-            hole = parts.b_counterbore_radius_mm / mm_per_px - gap
-            top_hole_px = hole if hole > 8.0 else None
-        paint_ring(img, *px(top), parts.b_outer_radius_mm / mm_per_px, top_hole_px, s_top, cfg.b_top_level * k,
-                   tex_top)
+        paint_ring(img, *px(top), parts.b_outer_radius_mm / mm_per_px, None, s_top, cfg.b_top_level * k, tex_top)
         paint_ring(img, *px(floor), parts.b_counterbore_radius_mm / mm_per_px, None, s_floor,
                    cfg.b_floor_level * k, tex_floor)
         paint_ring(img, *px(floor), parts.b_hole_radius_mm / mm_per_px, None, s_floor, cfg.b_hole_level * k)
