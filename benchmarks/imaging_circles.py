@@ -27,7 +27,7 @@ from devices.sim.config import SimConfig  # noqa: E402
 from devices.sim.imaging import draw_imaging  # noqa: E402
 from devices.sim.render import NoiseBank  # noqa: E402
 from devices.sim.views import FrameConditions, TopView  # noqa: E402
-from perception.circles import measure_circle  # noqa: E402
+from perception.circles import EdgeModel, measure_circle  # noqa: E402
 from perception.errors import PerceptionError  # noqa: E402
 from tests.perception.sim_frames import CAMERA, MM_PER_PX, PARTS, STAINS, SimTopScene, random_sim_scene  # noqa: E402
 
@@ -66,7 +66,7 @@ def main(argv: list[str] | None = None) -> None:
     for name, (kind, stains, _part, radius_range) in CASES.items():
         rng = np.random.default_rng(args.seed)
         scenes = [random_sim_scene(rng, kind, stains) for _ in range(args.n)]
-        em = "occluding" if kind == "A_in_B" else "auto"
+        em: EdgeModel = "occluding" if kind == "A_in_B" else "auto"
         for on in (False, True):
             errors, failures = [], 0
             for i, scene in enumerate(scenes):
