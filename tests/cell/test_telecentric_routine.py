@@ -95,13 +95,18 @@ def default_run() -> tuple[tuple, tuple, list[str], SimCell, dict[str, float], S
     return views.beta_c2_deg, views.beta_c3_deg, lines, sim, start, views
 
 
-def test_recovers_the_true_rotations_on_the_default_sim(default_run) -> None:
-    b2, b3, lines, *_ = default_run
-    assert b2 == pytest.approx(CFG.c2.beta_deg, abs=TOL_DEG)
-    assert b3 == pytest.approx(CFG.c3.beta_deg, abs=TOL_DEG)
+def test_recovers_the_true_rotations_on_the_ideal_world() -> None:
+    # The ideal world's W1 moves along its own axes exactly; in the paper world its straightness and
+    # crosstalk turn them by up to ~0.06 deg, and the routine measures the cameras against W1's axes as they
+    # move (test_the_rotations_are_the_cameras_against_w1s_moving_axes checks that).
+    clock = SimClock()
+    lines: list[str] = []
+    views = calibrate_views(SimCell(SimConfig(world="ideal"), 0, clock), clock, progress=lines.append)
+    assert views.beta_c2_deg == pytest.approx(CFG.c2.beta_deg, abs=TOL_DEG)
+    assert views.beta_c3_deg == pytest.approx(CFG.c3.beta_deg, abs=TOL_DEG)
     assert any("27 W1 positions" in line for line in lines)
-    assert any(line.strip().startswith("c2: beta") for line in lines)
-    assert any(line.strip().startswith("c3: beta") for line in lines)
+    assert any(line.strip().startswith("c2:") and "beta = " in line for line in lines)
+    assert any(line.strip().startswith("c3:") and "beta = " in line for line in lines)
 
 
 def test_measures_the_views_pixel_sizes_on_the_default_sim(default_run) -> None:
@@ -147,7 +152,7 @@ def test_shipped_calibration_holds_what_the_routine_measures(default_run) -> Non
 
 
 def test_unknown_mount_offset_is_absorbed() -> None:
-    config = SimConfig.model_validate({"ball": {"mount_offset_mm": (-2.88, -2.09, -1.35)}})
+    config = SimConfig.model_validate({"world": "ideal", "ball": {"mount_offset_mm": (-2.88, -2.09, -1.35)}})
     clock = SimClock()
     views = calibrate_views(SimCell(config, 1, clock), clock)
     assert views.beta_c2_deg == pytest.approx(CFG.c2.beta_deg, abs=TOL_DEG)
