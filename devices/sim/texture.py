@@ -8,10 +8,13 @@ S = sqrt((L/2)^2 + 1/12 + s^2) px, scaled so that the unblurred face has rms `co
 out of focus smoother and fainter (rms about contrast * (L/2) / S): the same surface at every focus.
 
 The white noise is drawn once per trial, as its spectrum on a periodic tile of TILE_PX x TILE_PX px at C1's
-pixel scale (3.6 mm at 3.5 um/px: larger than A's ring and B's counterbore, so neither shows a repeat).
-Each blur level is that spectrum times the Gaussian's transfer function, transformed back on the coarsest
-grid the blur allows and interpolated up to full resolution; levels are S quantised to a quarter octave
-(the texture's rms and correlation within +-9 % of the exact blur), computed when first seen, a few kept.
+pixel scale (3.6 mm at 3.5 um/px: larger than A's ring and B's counterbore, so neither shows a repeat; B's
+top, 8 mm across, repeats every 3.6 mm). The finest level (the face in focus) is that spectrum times the
+Gaussian's transfer function, transformed back; the levels near focus are it blurred further (a Gaussian
+after a Gaussian); those further out are transformed back on the coarsest grid the blur allows and
+interpolated up to full resolution. S is quantised to a quarter octave up to S = 4 px (the texture's rms
+and correlation within +-9 % of the exact blur), to half an octave beyond (+-19 %, where the texture's rms
+is under 2 %); a level is computed when first seen, KEPT_LEVELS of them kept.
 
 Placement: the tile is anchored at the part's centre as projected into the frame, rounded to the pixel:
 the texture moves with its part to within half a pixel (1.75 um, under the 10 um correlation length); the
