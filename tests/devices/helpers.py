@@ -12,6 +12,11 @@ from devices.sim.geometry import rot_xyz
 FLAT = SimConfig.model_validate({"placement": {"a_tilt_max_deg": 0.0, "b_tilt_max_deg": 0.0}})
 # The contact physics, reachable only with the step interlock out of the way (as a fault could do).
 FLAT_NO_STEP_LIMIT = FLAT.model_copy(update={"machine": FLAT.machine.model_copy(update={"interlock_max_step_mm": 5.0})})
+# The same on the ideal world (exact parts, rigid stages, a rated lamp): for the tests of a mechanism's own
+# figures (a collision's tilt, the cure at the rated dose, an oracle's accuracy).
+IDEAL = SimConfig(world="ideal")
+FLAT_IDEAL = FLAT.model_copy(update={"world": "ideal"})
+FLAT_IDEAL_NO_STEP_LIMIT = FLAT_NO_STEP_LIMIT.model_copy(update={"world": "ideal"})
 
 
 def settle(clock: SimClock, *stages: Stage, step_s: float = 0.05, limit_s: float = 120.0) -> None:

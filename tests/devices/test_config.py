@@ -8,7 +8,8 @@ def test_defaults_are_the_spec() -> None:
     cfg = SimConfig()
     assert cfg.parts.a_outer_radius_mm == 1.5
     assert cfg.parts.b_counterbore_radius_mm == 1.525
-    assert cfg.ltmi.offset_mm == (-12.0, 3.0)
+    assert cfg.ltmi.offset_mm == (-12.26, 3.17)  # as built, 0.31 mm off its drawing's (-12, 3) (commit 7100136)
+    assert cfg.world == "paper"
     assert cfg.c2.beta_deg == (0.92, 0.048, -1.13)
     assert cfg.c3.beta_deg == (0.16, 1.15, 0.95)
     assert cfg.machine.w4_start_mm == (10.0, 10.0, 5.0)

@@ -138,7 +138,8 @@ def test_camera_drop_and_dead_hit_the_named_camera() -> None:
 
 def test_stage_stall_and_timeout() -> None:
     clock = SimClock()
-    cell = SimCell(SimConfig(), 1, clock, faults=["stage-stall@1:w1", "stage-timeout@0"])
+    # Rigid stages (the ideal world): the stall's position is W1's constant speed times its time.
+    cell = SimCell(SimConfig(world="ideal"), 1, clock, faults=["stage-stall@1:w1", "stage-timeout@0"])
     cell.w1.move_to({"x": 5.0})
     clock.advance(3.0)
     assert cell.w1.position()["x"] == pytest.approx(4.0)

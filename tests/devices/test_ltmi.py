@@ -6,7 +6,10 @@ from devices.protocols import DeviceError
 from devices.sim import SimCell, SimConfig
 from tests.devices.helpers import a_center, b_center, settle
 
-OFFSET = np.array([-12.0, 3.0])
+# The LTMI's statistics and no-reading cases as the ideal world makes them (the paper world's `ltmi` source
+# adds its own errors: tests/devices/test_ltmi_errors.py).
+IDEAL = SimConfig(world="ideal")
+OFFSET = np.array(IDEAL.ltmi.offset_mm)  # the laser's true offset from C1 (as built, commit 7100136)
 
 
 def aim(cell: SimCell, clock: SimClock, point_xy: np.ndarray, z: float | None = None) -> None:
@@ -28,7 +31,7 @@ def read(cell: SimCell, clock: SimClock):
 
 def test_height_of_a_on_its_ring() -> None:
     clock = SimClock()
-    cell = SimCell(SimConfig(), 11, clock)
+    cell = SimCell(IDEAL, 11, clock)
     a = a_center(cell)
     s = cell.truth_state()
     n = np.array([s["a_normal_x"], s["a_normal_y"], s["a_normal_z"]])
@@ -46,7 +49,7 @@ def test_height_of_a_on_its_ring() -> None:
 
 def test_noise_and_bias_statistics() -> None:
     clock = SimClock()
-    cell = SimCell(SimConfig(), 12, clock)
+    cell = SimCell(IDEAL, 12, clock)
     aim(cell, clock, a_center(cell)[:2] + np.array([0.0, 1.0]))
     heights = np.array([read(cell, clock).height_mm for _ in range(300)]) * 1000.0
     assert 0.25 < heights.std() < 0.35
@@ -65,7 +68,7 @@ def test_no_reading_cases(where: str, reason: str) -> None:
     if where == "hole":
         aim(cell, clock, b[:2], z=b[2])  # B's through hole
     elif where == "off":
-        aim(cell, clock, np.array([8.0, 8.0]))
+        aim(cell, clock, np.array([7.5, 8.0]))  # off every part, W1 within its +-20 mm with the as-built offset
     else:
         aim(cell, clock, a[:2] + np.array([1.0, 0.0]), z=2.5)
     reading = read(cell, clock)
@@ -86,7 +89,7 @@ def test_counterbore_floor_and_top_surface_of_b() -> None:
 
 def test_stain_gives_no_reading() -> None:
     clock = SimClock()
-    cell = SimCell(SimConfig(), 15, clock, faults=["stain"])
+    cell = SimCell(IDEAL, 15, clock, faults=["stain"])
     stain = max(cell.trial.stains, key=lambda s: s.radius_mm)
     a = a_center(cell)
     s = cell.truth_state()

@@ -79,7 +79,7 @@ def test_each_returned_reading_keeps_its_true_error() -> None:
         assert hit is not None
         shape_mm = float(cell.world.surface_offset_um(hit[1], hit[2][None, :2])[0]) / 1000.0
         expected.append((reading.height_mm - (hit[0] + shape_mm - cell.w1.true_position()["z"])) * 1000.0)
-    aim(cell, clock, np.array([8.0, 8.0]))  # off the parts: no reading, no record
+    aim(cell, clock, np.array([7.5, 8.0]))  # off the parts (W1 within its limits): no reading, no record
     assert read(cell, clock).height_mm is None
     assert cell.ltmi.true_errors() == pytest.approx(expected, abs=1e-6)
     assert cell.ltmi.true_error_surfaces == ["a_upper", "a_upper", "b_floor", "b_top"]

@@ -1,5 +1,6 @@
 """An oracle assembly on the simulator (truth in place of perception): the physics allows the paper's
-result, with the paper's order of steps.
+result, with the paper's order of steps. On the ideal world: the oracle cures for the rated dose's time,
+which the paper world's dimmer lamps (its glue source) do not reach.
 """
 
 import math
@@ -8,9 +9,9 @@ import numpy as np
 import pytest
 
 from devices.clock import SimClock
-from devices.sim import SimCell, SimConfig
+from devices.sim import SimCell
 from devices.sim.views import camera_rotation
-from tests.devices.helpers import b_center, move_a_to, settle
+from tests.devices.helpers import IDEAL, b_center, move_a_to, settle
 
 
 def view_angles_deg(cell: SimCell, n: np.ndarray) -> np.ndarray:
@@ -29,7 +30,7 @@ def normals(cell: SimCell) -> tuple[np.ndarray, np.ndarray]:
 @pytest.mark.parametrize("seed", [1, 2, 3])
 def test_oracle_assembly_meets_the_paper(seed: int) -> None:
     clock = SimClock()
-    cell = SimCell(SimConfig(), seed, clock)
+    cell = SimCell(IDEAL, seed, clock)
     # Stage I: B's attitude to A's through W5 with J1 = I (as the paper calibrated it).
     for _ in range(8):
         n_a, n_b = normals(cell)

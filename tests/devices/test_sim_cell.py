@@ -6,10 +6,23 @@ import pytest
 from devices.clock import SimClock
 from devices.protocols import InterlockError
 from devices.sim import SimCell, SimConfig
-from tests.devices.helpers import FLAT, FLAT_NO_STEP_LIMIT, a_center, b_center, move_a_to, oracle_insert, settle
+from tests.devices.helpers import (
+    FLAT,
+    FLAT_IDEAL,
+    FLAT_IDEAL_NO_STEP_LIMIT,
+    FLAT_NO_STEP_LIMIT,
+    IDEAL,
+    a_center,
+    b_center,
+    move_a_to,
+    oracle_insert,
+    settle,
+)
 
 TRUTH_KEYS = {"center_um", "depth_um", "gap_um", "attitude_deg", "collisions", "released_uncured", "lost_by_fault",
-              "bonded", "cured"}
+              "bonded", "cured",
+              # what the cell could not know (the referee, commit f2d40bb)
+              "a_thickness_um", "a_bow_um", "ltmi_readings", "ltmi_error_um_max", "ltmi_error_um_rms"}
 
 
 def frames(cell: SimCell, clock: SimClock) -> list[np.ndarray]:
@@ -81,7 +94,7 @@ def test_machine_is_fixed_by_config_not_seed() -> None:
     moves = []
     for seed in (1, 2):
         clock = SimClock()
-        cell = SimCell(SimConfig(), seed, clock)
+        cell = SimCell(IDEAL, seed, clock)  # the paper world's motion source draws crosstalk per trial
         start = a_center(cell)
         cell.w4.move_to({"x": 7.0})
         settle(clock, cell.w4)
@@ -140,7 +153,7 @@ def test_z_before_xy_is_refused_by_w4() -> None:
 
 def test_insert_cure_bond_release_and_lift() -> None:
     clock = SimClock()
-    cell = SimCell(FLAT, 4, clock)
+    cell = SimCell(FLAT_IDEAL, 4, clock)
     oracle_insert(cell, clock, gap_um=10.0)
     truth = cell.truth()
     assert truth["collisions"] == 0
@@ -178,7 +191,7 @@ def test_insert_cure_bond_release_and_lift() -> None:
 
 def test_cure_outside_the_bond_range_does_not_bond() -> None:
     clock = SimClock()
-    cell = SimCell(FLAT, 4, clock)
+    cell = SimCell(FLAT_IDEAL, 4, clock)
     oracle_insert(cell, clock, gap_um=40.0)
     cell.devices.uv.uv_on()
     clock.advance(10.1)
@@ -189,7 +202,7 @@ def test_cure_outside_the_bond_range_does_not_bond() -> None:
 
 def test_collision_is_counted_once_per_contact_and_tilts_a() -> None:
     clock = SimClock()
-    cell = SimCell(FLAT_NO_STEP_LIMIT, 4, clock)
+    cell = SimCell(FLAT_IDEAL_NO_STEP_LIMIT, 4, clock)
     oracle_insert(cell, clock, gap_um=10.0)
     attitude_before = cell.truth()["attitude_deg"]
     z = cell.w4.target()["z"]
