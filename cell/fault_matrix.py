@@ -10,9 +10,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from cell.runner import RunResult
+
+if TYPE_CHECKING:
+    from cell.config import CellConfig
 
 RECOVERABLE = ("stain", "light-change", "vibration", "ltmi-dropout", "camera-drop", "stage-timeout")
 PAPER_BOUNDS = {"center_um": 3.0, "depth_um": 2.0, "attitude_deg": 0.3}
@@ -74,11 +77,13 @@ def matrix(seeds: tuple[int, ...] = (1, 2)) -> list[FaultCase]:
     return cases
 
 
-def run_case(case: FaultCase, out: Path) -> RunResult:
-    """Run one case on the simulated cell (the operator abort is requested at its moment)."""
+def run_case(case: FaultCase, out: Path, config: CellConfig | None = None) -> RunResult:
+    """Run one case on the simulated cell of `config` (default: CellConfig(), the paper world); the operator
+    abort is requested at its moment."""
     from cell.config import CellConfig
     from cell.runner import Run
 
+    config = config if config is not None else CellConfig()
     if case.name == OPERATOR_ABORT:
         holder: dict[str, Run] = {}
 
@@ -86,10 +91,10 @@ def run_case(case: FaultCase, out: Path) -> RunResult:
             run = holder["run"]
             return "operator_abort" if run.clock.now_ns() >= case.at_s * 1e9 else None
 
-        run = Run(CellConfig(), case.seed, out, should_abort=abort_at)
+        run = Run(config, case.seed, out, should_abort=abort_at)
         holder["run"] = run
         return run.execute()
-    return Run(CellConfig(), case.seed, out, faults=[case.spec]).execute()
+    return Run(config, case.seed, out, faults=[case.spec]).execute()
 
 
 def violations(case: FaultCase, result: RunResult, log_problems: list[str]) -> list[str]:

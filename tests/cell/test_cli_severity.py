@@ -9,9 +9,7 @@ import pytest
 
 from cell.cli import build_parser
 from tests.cell.cli_helpers import assert_one_error_line, run_cell
-
-# `cell run --seed 1` on the ideal world before the paper world's error budget existed (issue #11)
-IDEAL_SEED1 = {"center_um": 0.6959740659315529, "depth_um": 0.1338200757372494, "sim_time_s": 91.3}
+from tests.cell.worlds import IDEAL_SEED1, ideal_calibrated_config_file
 
 
 @pytest.mark.parametrize("command", ["run", "campaign", "budget"])
@@ -35,8 +33,7 @@ def test_a_bad_severity_is_one_error_line(command: str, text: str, capsys: pytes
 
 
 def test_severity_on_the_ideal_world_changes_nothing(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    config = tmp_path / "ideal.toml"
-    config.write_text('[sim]\nworld = "ideal"\n', encoding="utf-8")
+    config = ideal_calibrated_config_file(tmp_path)
     code, out, _ = run_cell(["run", "--seed", "1", "--json", "--severity", "3", "--config", str(config),
                              "--out", str(tmp_path / "run.mcap")], capsys)
     assert code == 0

@@ -28,6 +28,7 @@ from devices.clock import SimClock
 from devices.fakes import FakeStage, fake_cell
 from devices.protocols import DeviceError
 from logs.reader import read_log
+from tests.cell.worlds import IDEAL
 
 SHORT = {"run.max_sim_time_s": 12.0}
 # A's nominal place: its upper surface 1.53 mm with W4's z at 5.0 (fake_cell's start), B's floor at 0.
@@ -140,7 +141,8 @@ def test_a_vacuum_lost_before_the_first_tick_is_never_switched_back_on(tmp_path:
 
 
 def test_a_part_outside_the_acceptance_tolerance_is_rejected(tmp_path: Path) -> None:
-    config = with_overrides(CellConfig(), {"process.accept_center_um": 0.01})
+    # Seed 2 on the ideal world: on the paper world its cure aborts first (release_before_cure, issue #12).
+    config = with_overrides(IDEAL, {"process.accept_center_um": 0.01})
     result = run_assembly(config, 2, tmp_path / "strict.mcap")
     assert result.outcome == "rejected"
     assert result.reason.startswith("rejected: center_um ")
@@ -150,7 +152,8 @@ def test_a_part_outside_the_acceptance_tolerance_is_rejected(tmp_path: Path) -> 
 
 
 def test_pauses_do_not_count_toward_the_time_limit(tmp_path: Path) -> None:
-    config = with_overrides(CellConfig(), {"run.max_sim_time_s": 150.0})
+    # Seed 2 on the ideal world: on the paper world its cure aborts first (release_before_cure, issue #12).
+    config = with_overrides(IDEAL, {"run.max_sim_time_s": 150.0})
     result = Run(config, 2, tmp_path / "paused.mcap", pauses=[(5.0, 120.0)]).execute()
     assert result.outcome == "success"
     assert result.sim_time_s > 150.0

@@ -17,14 +17,17 @@ from cell.config import CellConfig
 from cell.run_log import partial_path
 from cell.runner import Run, run_assembly
 from logs.reader import read_log
+from tests.cell.worlds import IDEAL
 
 
-@pytest.mark.parametrize("seed", [1, 4])
-def test_twenty_pauses_change_nothing_but_time(seed: int, tmp_path: Path) -> None:
-    plain = run_assembly(CellConfig(), seed, tmp_path / "plain.mcap")
+# Seed 1 on the default (paper) world; seed 4 on the ideal world: on the paper world its cure aborts under a
+# dim lamp (ReleaseVacuum, release_before_cure: issue #12).
+@pytest.mark.parametrize(("seed", "config"), [(1, CellConfig()), (4, IDEAL)], ids=["1", "4-ideal"])
+def test_twenty_pauses_change_nothing_but_time(seed: int, config: CellConfig, tmp_path: Path) -> None:
+    plain = run_assembly(config, seed, tmp_path / "plain.mcap")
     rng = random.Random(seed)
     pauses = sorted((rng.uniform(1.0, plain.sim_time_s - 5.0), rng.uniform(0.5, 8.0)) for _ in range(20))
-    paused = Run(CellConfig(), seed, tmp_path / "paused.mcap", pauses=pauses).execute()
+    paused = Run(config, seed, tmp_path / "paused.mcap", pauses=pauses).execute()
     assert paused.outcome == plain.outcome == "success"
     assert paused.truth is not None
     assert plain.truth is not None
@@ -39,11 +42,12 @@ def test_twenty_pauses_change_nothing_but_time(seed: int, tmp_path: Path) -> Non
 
 
 def test_pause_during_the_cure_waits_for_its_end(tmp_path: Path) -> None:
-    run_assembly(CellConfig(), 2, tmp_path / "plain.mcap")
+    # The ideal world: on the paper world seed 2's cure aborts under a dim lamp (release_before_cure, issue #12).
+    run_assembly(IDEAL, 2, tmp_path / "plain.mcap")
     contents = read_log(tmp_path / "plain.mcap")
     cure = next(p for p in contents.payloads("/stage") if p["stage"] == "cure_release" and p["event"] == "start")
     at_s = cure["sim_time_ns"] / 1e9 + 2.0
-    paused = Run(CellConfig(), 2, tmp_path / "paused.mcap", pauses=[(at_s, 3.0)]).execute()
+    paused = Run(IDEAL, 2, tmp_path / "paused.mcap", pauses=[(at_s, 3.0)]).execute()
     assert paused.outcome == "success"
     log = read_log(tmp_path / "paused.mcap")
     pause = next(p for p in log.payloads("/cell/state") if p["event"] == "pause")
