@@ -50,7 +50,13 @@ class ReleaseVacuum(CellLeaf):
         self.command("vacuum", "vacuum_off")
         self.ctx.part_released = True  # before the call: the watchdog must not take the release for a loss
         self.ctx.release_w4_z_mm = float(self.ctx.devices.w4.position()["z"])
-        self.ctx.devices.vacuum.vacuum_off()
+        try:
+            self.ctx.devices.vacuum.vacuum_off()
+        except BaseException:
+            # Refused (release_before_cure) or failed: A is still held, and a later loss must be seen as one.
+            self.ctx.part_released = False
+            self.ctx.release_w4_z_mm = None
+            raise
         return Status.SUCCESS
 
 

@@ -133,6 +133,10 @@ def test_release_before_cure_is_refused_by_the_device() -> None:
     with pytest.raises(InterlockError):
         tick_until_done(ReleaseVacuum("Release"), ctx)
     assert ctx.devices.vacuum.is_on()
+    # A is still held: the runner's vacuum watchdog must go on watching, the safe stop must not lift from a
+    # release that never happened, and the final state must not say the part was released.
+    assert not ctx.part_released
+    assert ctx.release_w4_z_mm is None
 
 
 def test_depth_step_never_commands_a_gap_below_the_minimum() -> None:
