@@ -24,6 +24,7 @@ import platform
 import statistics
 import sys
 import tempfile
+from collections.abc import Mapping
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -119,7 +120,7 @@ class _TimedStage(_Proxy):
         self._speeds = speeds
         self._move: tuple[int, float] | None = None  # (commanded at ns, rigid travel s)
 
-    def move_to(self, targets: dict[str, float]) -> None:
+    def move_to(self, targets: Mapping[str, float]) -> None:
         before = self._device.position()
         self._close(self._rec.clock.now_ns())
         self._device.move_to(targets)
@@ -201,7 +202,7 @@ class TimedRun(Run):
             c3=_TimedExposure(d.c3, rec, "camera exposures", "frame_ready"),
             ltmi=_TimedExposure(d.ltmi, rec, "LTMI readings", "reading_ready"),
             uv=_TimedUv(d.uv, rec),
-        )  # type: ignore[arg-type]
+        )
         self.windows: list[tuple[str, int, int]] = []
         return super()._assemble(supervisor)
 
@@ -244,32 +245,40 @@ def one_trial(args: tuple[dict[str, Any], int]) -> dict[str, Any]:
 
 
 def summarise(trials: list[dict[str, Any]]) -> dict[str, Any]:
+    # Each stage's mean over the trials that ran it to its end (an aborted trial has no later stages).
     stages: dict[str, dict[str, float]] = {}
+    ran: dict[str, int] = {}
     for trial in trials:
         for name, causes in trial["causes"].items():
             total = stages.setdefault(name, dict.fromkeys(CAUSES, 0.0))
+            ran[name] = ran.get(name, 0) + 1
             for cause, seconds in causes.items():
-                total[cause] += seconds / len(trials)
+                total[cause] += seconds
+    stages = {name: {cause: seconds / ran[name] for cause, seconds in causes.items()}
+              for name, causes in stages.items()}
     cycle = [t["cycle_time_s"] for t in trials if t["cycle_time_s"] is not None]
     return {
         "trials": len(trials), "successes": sum(t["outcome"] == "success" for t in trials),
         "cycle_time_s_mean": statistics.fmean(cycle) if cycle else None,
         "sim_time_s_mean": statistics.fmean(t["sim_time_s"] for t in trials),
-        "stages": {name: {"mean_s": sum(c.values()), **c} for name, c in stages.items()},
+        "stages": {name: {"mean_s": sum(c.values()), "trials": ran[name], **c} for name, c in stages.items()},
     }
 
 
 def table(summary: dict[str, Any]) -> str:
-    head = "| stage | the paper s | this cell s | " + " | ".join(CAUSES) + " |"
+    head = "| stage | the paper s | this cell s (trials) | " + " | ".join(CAUSES) + " |"
     lines = [head, "| --- " * (3 + len(CAUSES)) + "|"]
     for name, row in summary["stages"].items():
         paper = PAPER_STAGE_S.get(name)
-        cells = [name, f"{paper:g}" if paper else "-", f"{row['mean_s']:.1f}",
+        cells = [name, f"{paper:g}" if paper else "-", f"{row['mean_s']:.1f} ({row['trials']})",
                  *(f"{row[c]:.1f}" for c in CAUSES)]
         lines.append("| " + " | ".join(cells) + " |")
+    before_release = [row for name, row in summary["stages"].items() if name != "verify"]
+    totals = [sum(row[c] for row in before_release) for c in CAUSES]
     cycle = summary["cycle_time_s_mean"]
-    lines.append(f"| cycle time to release (mean) | ~{PAPER_TOTAL_S:g} | "
-                 f"{cycle:.1f} |" + " |" * len(CAUSES) if cycle else "")
+    cycle_text = f"{cycle:.1f} (stages: {sum(totals):.1f})" if cycle else f"- (stages: {sum(totals):.1f})"
+    lines.append(f"| cycle time to release (mean of the successes) | ~{PAPER_TOTAL_S:g} | {cycle_text} | "
+                 + " | ".join(f"{t:.1f}" for t in totals) + " |")
     return "\n".join(lines)
 
 
