@@ -12,7 +12,7 @@ from cell.campaign_stats import PAPER_BOUNDS
 
 SENSOR_ROWS = (
     ("ltmi_error_um", "LTMI height (A's P1..P3, B's floor and top)", "um", "~1 (paper V.A)"),
-    ("b_attitude_error_deg", "B's attitude from the side views (per view)", "deg", "~0.2 (paper V.B)"),
+    ("b_attitude_error_deg", "B's attitude from both side views, calibrated (3-D angle)", "deg", "~0.2 (paper V.B)"),
     ("a_center_error_um", "A's centre from the top view", "um", ""),
     ("b_center_error_um", "B's centre from the top view", "um", ""),
 )
