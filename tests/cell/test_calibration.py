@@ -15,7 +15,7 @@ from cell.procedures import autofocus, move
 from cell.runner import Run
 from devices.clock import SimClock
 from devices.sim import SimCell, SimConfig
-from perception.calibration import CellCalibration
+from tests.cell.worlds import IDEAL_CALIBRATION
 
 HOLE_RADIUS_MM = 0.5
 IDEAL = {"world": "ideal"}
@@ -99,17 +99,9 @@ def test_calibration_records_what_it_measured_not_design_values(as_built) -> Non
     assert cal.beta_c3_deg == pytest.approx(sim_cfg.c3.beta_deg, abs=0.03)
 
 
-# The calibration shipped with this change (cell calibrate on the ideal world, seed 0), frozen here so that
-# the pin below holds whoever re-measures cell/data/calibration_default.json later.
-MEASURED = CellCalibration(
-    ltmi_offset_mm=(-12.2598876953125, 3.169921875),
-    beta_c2_deg=(0.9088784803455565, 0.06088259766216131, -1.1250718722657584),
-    beta_c3_deg=(0.15170862961084425, 1.166690865466318, 0.9580719217378844),
-    J1=((0.9998155215574478, 0.025665303849198295), (0.022966252263145748, 0.9995561210877213)),
-    J2=((0.9983868025057236, -0.009100175840390273), (0.009979645980352107, 1.0023491473567159)),
-    c1_um_per_px=3.5062932552763106, c2_um_per_px=2.500223226889379, c3_um_per_px=2.5001510445911252,
-    source="cell calibrate on the simulated cell (ideal world), session seed 0",
-)
+# The calibration measured on the ideal world (seed 0), frozen in tests/cell/worlds.py so that the pin below
+# holds whoever re-measures cell/data/calibration_default.json later.
+MEASURED = IDEAL_CALIBRATION
 
 
 def test_ideal_world_assembles_as_before_with_the_ltmi_mounted_as_built(tmp_path) -> None:
