@@ -229,6 +229,19 @@ def _sweep_frames(rng: np.random.Generator, scene_kind: str, true_um: float) -> 
     return frames
 
 
+
+def _sweep_errors(frames: Sequence[np.ndarray], true_um: float, times: dict[str, list[float]]) -> dict[str, float]:
+    """Each focus method's |peak - truth| (um) on one sweep of frames at SWEEP_UM; times per frame appended."""
+    out = {}
+    for m in FOCUS_METHODS:
+        scores = []
+        for f in frames:
+            s, dt = _timed(lambda f=f, m=m: measure(f, m))
+            scores.append(s)
+            times[m].append(dt)
+        out[m] = abs(peak(SWEEP_UM, np.array(scores)).z_mm - true_um)
+    return out
+
 def bench_focus(rng: np.random.Generator, n: int) -> list[Row]:
     """Peak of a 10 um sweep vs the true focal plane (uniform within a step of the grid), per method,
     over A alone and B alone (synthetic and simulator frames)."""
@@ -240,13 +253,8 @@ def bench_focus(rng: np.random.Generator, n: int) -> list[Row]:
         for _ in range(n):
             true_um = float(rng.uniform(-5.0, 5.0))
             frames = _sweep_frames(rng, scene_kind, true_um)
-            for m in FOCUS_METHODS:
-                scores = []
-                for f in frames:
-                    s, dt = _timed(lambda f=f, m=m: measure(f, m))
-                    scores.append(s)
-                    times[m].append(dt)
-                scene_err[m].append(abs(peak(SWEEP_UM, np.array(scores)).z_mm - true_um))
+            for m, error in _sweep_errors(frames, true_um, times).items():
+                scene_err[m].append(error)
         for m in FOCUS_METHODS:
             errors[m] += scene_err[m]
             per_scene[m][scene_kind] = max(scene_err[m])
@@ -562,13 +570,8 @@ def bench_optics_focus(rng: np.random.Generator, n: int, kinds: Sequence[str] = 
                 b = replace(base.b, floor_dz_um=dz) if base.b is not None else None
                 image = optics.render_top_view(replace(base, a=a, b=b), rng)
                 frames.append(np.ascontiguousarray(image[::2, ::2]))
-            for m in FOCUS_METHODS:
-                scores = []
-                for f in frames:
-                    s, dt = _timed(lambda f=f, m=m: measure(f, m))
-                    scores.append(s)
-                    times[m].append(dt)
-                scene_err[m].append(abs(peak(SWEEP_UM, np.array(scores)).z_mm - true_um))
+            for m, error in _sweep_errors(frames, true_um, times).items():
+                scene_err[m].append(error)
         for m in FOCUS_METHODS:
             errors[m] += scene_err[m]
             per_scene[m][kind] = max(scene_err[m])
