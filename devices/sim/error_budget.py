@@ -31,10 +31,10 @@ Um = Annotated[float, Field(ge=0.0, le=100.0)]
 """A small error magnitude, um (at most 0.1 mm: the parts are 30 um thick)."""
 
 Share = Annotated[float, Field(ge=0.0, le=1.0)]
-Hz = Annotated[float, Field(gt=0.0, le=1000.0)]
-"""A vibration frequency, Hz: up to 1 kHz (structural modes of a table and its stages)."""
-DecayS = Annotated[float, Field(gt=0.0, le=60.0)]
-"""A decay time constant, s: at most a minute."""
+Hz = Annotated[float, Field(ge=0.01, le=1000.0)]
+"""A vibration frequency, Hz: 0.01 Hz (a slow sway) to 1 kHz (structural modes of a table and its stages)."""
+DecayS = Annotated[float, Field(ge=0.001, le=60.0)]
+"""A decay time constant, s: 1 ms to a minute."""
 
 
 def _ordered(pair: tuple[float, float], what: str) -> None:
@@ -127,7 +127,9 @@ class SideViewErrors(_Source):
     burr_length_um: tuple[Um, Um] = (20.0, 80.0)
     """(min, max) length along the rim of one burr, um."""
     roughness_sigma_um: float = Field(default=0.8, ge=0.0, le=100.0, description="rim height roughness")
-    roughness_correlation_um: float = Field(default=15.0, gt=0.0, le=1000.0, description="its correlation length")
+    roughness_correlation_um: float = Field(
+        default=15.0, ge=0.1, le=1000.0, description="its correlation length (at least 0.1 um, far below a pixel)"
+    )
     focus: Literal["edge", "mid_plane"] = Field(
         default="edge",
         description="where the side lenses focus: 'edge', on the rim point that forms B's edge at the field's "
@@ -136,7 +138,7 @@ class SideViewErrors(_Source):
                     "B's tilt toward the camera changes sign); 'mid_plane', fixed on B's mid-plane (no autofocus)",
     )
     depth_of_field_mm: float = Field(
-        default=1.0, gt=0.0, le=100.0, description="half depth of field of the side lenses about their focal plane"
+        default=1.0, ge=0.001, le=100.0, description="half depth of field of the side lenses about their focal plane"
     )
     blur_px_per_mm: float = Field(
         default=4.0, ge=0.0, le=100.0, description="growth of the edge's blur sigma per mm beyond the depth of field"
@@ -173,7 +175,9 @@ class PartTolerances(_Source):
         default=0.05, ge=0.0, le=5.0, description="extra tilt of A on the sucker per grasp, uniform +- per axis"
     )
     roughness_sigma_um: float = Field(
-        default=0.1, ge=0.0, le=10.0, description="height roughness of A's and B's flat faces (lapped, turned)"
+        default=0.1, ge=0.0, le=2.0,
+        description="height roughness of A's and B's flat faces (lapped, turned): at most 2 um rms, a rough-turned "
+                    "face (a rougher one is not a face a 10 um glue gap can be set on)",
     )
 
 
@@ -199,10 +203,10 @@ class MotionErrors(_Source):
     ring_um: float = Field(
         default=0.5, ge=0.0, le=100.0, description="amplitude of the landing's ring (deg/1000 for a rotary axis)"
     )
-    ring_hz: float = Field(default=20.0, gt=0.0, le=1000.0, description="the ring's frequency")
-    ring_decay_s: float = Field(default=0.08, gt=0.0, le=10.0, description="its decay time constant")
+    ring_hz: float = Field(default=20.0, ge=0.1, le=1000.0, description="the ring's frequency")
+    ring_decay_s: float = Field(default=0.08, ge=0.001, le=10.0, description="its decay time constant")
     on_target_window_um: float = Field(
-        default=0.1, gt=0.0, le=100.0, description="the controller reports on target once the ring is within this"
+        default=0.1, ge=0.001, le=100.0, description="the controller reports on target once the ring is within this"
     )
     backlash_um: float = Field(
         default=1.0, ge=0.0, le=100.0, description="lost motion on a reversal, per linear axis, drawn per trial 0..max"
@@ -283,7 +287,9 @@ class ImagingErrors(_Source):
     texture_contrast: float = Field(
         default=0.06, ge=0.0, le=0.5, description="rms reflectance variation of A's and B's faces (share)"
     )
-    texture_scale_um: float = Field(default=10.0, gt=0.0, le=1000.0, description="the texture's correlation length")
+    texture_scale_um: float = Field(
+        default=10.0, ge=0.1, le=1000.0, description="the texture's correlation length (at least 0.1 um)"
+    )
     illumination_unevenness: float = Field(
         default=0.05, ge=0.0, le=0.5, description="extra uneven light (share), drawn in its shape per trial"
     )
