@@ -27,6 +27,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 from rich.console import Console
+from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 from rich.table import Table
 
@@ -54,15 +55,16 @@ def _rate(summary: dict[str, Any]) -> str:
 
 
 @contextmanager
-def progress_bar(total: int, stream: IO[str] | None = None, *, completed: int = 0) -> Iterator[OnResult]:
-    """A rich progress bar on `stream` (stderr by default), `completed` trials done before; yields the
-    per-result callback."""
+def progress_bar(total: int, stream: IO[str] | None = None, *, completed: int = 0,
+                 label: str = "campaign") -> Iterator[OnResult]:
+    """A rich progress bar on `stream` (stderr by default), named `label`, `completed` trials done before;
+    yields the per-result callback."""
     import sys
 
     console = Console(file=stream or sys.stderr)
     counts = {"success": 0, "other": 0}
-    columns = (TextColumn("[bold]campaign"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.description}"),
-               TimeElapsedColumn(), TextColumn("eta"), TimeRemainingColumn())
+    columns = (TextColumn(f"[bold]{escape(label)}"), BarColumn(), MofNCompleteColumn(),
+               TextColumn("{task.description}"), TimeElapsedColumn(), TextColumn("eta"), TimeRemainingColumn())
     with Progress(*columns, console=console, transient=False) as progress:
         task = progress.add_task("", total=total, completed=completed)
 

@@ -512,7 +512,7 @@ def _cmd_budget(args: argparse.Namespace) -> int:
             else:
                 from cell.campaign_report import progress_bar
 
-                with progress_bar(len(specs)) as advance:
+                with progress_bar(len(specs), label="budget") as advance:
                     results, wall_s, interrupted = run_budget(specs, workers=args.workers, on_result=advance,
                                                               stop=stop)
         summary = budget_summary(results, seed=args.seed, trials=args.trials, severity=config.sim.severity,
