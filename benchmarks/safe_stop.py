@@ -29,7 +29,8 @@ signals (default 50 SIGTERM + 20 SIGINT + 10 campaign): `cell run --realtime --s
     the campaign (its descendants, collected with psutil every 0.1 s while it runs) alive 5 s after the
     parent exited. A signal that kills the process with its default action (exit -15 / -2) before
     start-up finished is counted apart ("start-up") and is no failure if no log file was created; a
-    run or campaign that ended before its signal is not counted. Realtime runs sleep most of the time:
+    run or campaign that ended before its signal is not counted, nor a campaign whose trials had all ended
+    (exit 0, not interrupted: the signal came while its summary was written). Realtime runs sleep most of the time:
     this family runs 3 W of them at once.
 values (default 10,000): each case is a TOML config setting 1-4 keys of `cell.config.CellConfig` at or
     near a bound (benchmarks/safe_stop_cases.py: bounds from the pydantic field metadata), CLI numbers
@@ -647,6 +648,11 @@ def campaign_case(index: int, rng: random.Random, folder: Path, window: tuple[fl
         row.hang(f"campaign still running {STOP_LIMIT_S:.0f} s after SIGTERM")
     elif _is_default_death(done.code, signal.SIGTERM) and not logs and not survivors:
         row.kind, row.note = "start-up", "killed by SIGTERM before start-up finished (no log file)"
+    elif done.code == 0 and not survivors and _trials_ended_before_signal(done.stdout):
+        # The CLI's rule: a signal after the last trial (while the summary is written) interrupts nothing.
+        # The paper world's trials differ in length, so the window measured on the reference campaign can
+        # outlast another seed's trials.
+        row.kind, row.note = "not counted", "every trial had ended before the signal (the summary was being written)"
     else:
         problems = exit_problems(done, {1}) + no_traceback(done.stderr)
         if survivors:
@@ -666,6 +672,16 @@ def campaign_case(index: int, rng: random.Random, folder: Path, window: tuple[fl
         keep_repro(row, repro_dir, {"stderr.txt": done.stderr[-20000:], "stdout.txt": done.stdout[-20000:]})
     shutil.rmtree(case_dir, ignore_errors=True)
     return row
+
+
+def _trials_ended_before_signal(stdout: str) -> bool:
+    """True if the campaign's JSON summary says every planned trial ran to its end, not interrupted."""
+    try:
+        summary = json.loads(stdout)
+    except ValueError:
+        return False
+    return (isinstance(summary, dict) and summary.get("interrupted") is False
+            and summary.get("trials") == summary.get("trials_planned"))
 
 
 def family_signals(n_term: int, n_int: int, n_campaign: int, seed: int, workers: int, folder: Path,
