@@ -18,7 +18,7 @@ The referee of `cell budget` (truth is allowed here, never in behaviors/). Per t
 - The LTMI: single readings at A's guide points P1..P3 and at B's floor and top reference points (where
   the cell reads them, placed with the calibrated laser offset), each reading's error against the true
   height of the surface under the spot's centre above C1's focal plane: `ltmi_error_um` (um, absolute).
-  When the simulated LTMI keeps its own `true_errors_um` (each reading's error against truth) those are used.
+  The simulated LTMI's own record (`SimLtmi.true_errors`) gives each reading's error.
 """
 
 from __future__ import annotations
@@ -97,9 +97,7 @@ def _side_view_errors(sim: SimCell, clock: SimClock, cal: CellCalibration, proce
 def _a_upper_centre_mm(sim: SimCell) -> np.ndarray:
     """A's inner rim on its upper surface (what the top view sees), world mm."""
     a = sim.world.a_pose()
-    as_made = getattr(sim.world, "as_made", None)
-    thickness_mm = as_made.parts.a_thickness_mm if as_made is not None else sim.config.parts.a_thickness_mm
-    centre: np.ndarray = a.origin_mm + thickness_mm * a.normal
+    centre: np.ndarray = a.origin_mm + sim.world.as_made.parts.a_thickness_mm * a.normal
     return centre
 
 
@@ -129,28 +127,15 @@ def _ltmi_errors(sim: SimCell, clock: SimClock, cal: CellCalibration, process: P
     spots = [(float(p[0]), float(p[1]), float(a_centre_mm[2])) for p in a_points]
     spots += [(float(b_floor[0]), float(b_floor[1]), float(b_centre_mm[2])),
               (b_top[0], b_top[1], float(b_centre_mm[2]))]
-    own = getattr(sim.ltmi, "true_errors_um", None)
-    kept_before = len(own) if isinstance(own, list) else 0
-    errors: list[float] = []
+    kept_before = len(sim.ltmi.true_errors())
     for x_mm, y_mm, z_mm in spots:
         w1_x, w1_y = ltmi_w1_target_mm((x_mm, y_mm), cal)
         _move_w1(sim, clock, {"x": w1_x, "y": w1_y, "z": z_mm})  # the surface near the middle of the range
         sim.ltmi.trigger()
         clock.advance(sim.config.ltmi.reading_time_s)
-        reading = sim.ltmi.read()
-        if reading.height_mm is None:
-            continue
-        sim.world.sync()
-        spot_x, spot_y = sim.ltmi.spot_mm()
-        hit = sim.world.surface_under(spot_x, spot_y)
-        if hit is None:
-            continue
-        true_height_mm = hit[0] - sim.w1.true_position()["z"]
-        errors.append(abs(reading.height_mm - true_height_mm) * 1000.0)
-    own = getattr(sim.ltmi, "true_errors_um", None)
-    if isinstance(own, list):  # the simulated LTMI's own record of each reading's error
-        return [abs(float(e)) for e in own[kept_before:] if e is not None and math.isfinite(float(e))]
-    return errors
+        sim.ltmi.read()
+    # The simulated LTMI's own record of each returned reading's error against the truth under its spot.
+    return [abs(float(e)) for e in sim.ltmi.true_errors()[kept_before:]]
 
 
 def measure_sensors(config: CellConfig, seed: int) -> dict[str, Any]:
