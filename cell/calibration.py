@@ -29,7 +29,7 @@ from cell.procedures import autofocus, grab, move, read_height_mm
 from devices.clock import Clock
 from devices.protocols import CellDevices
 from perception import circles
-from perception.calibration import CellCalibration, rotation_from_angles
+from perception.calibration import CellCalibration
 
 if TYPE_CHECKING:
     from cell.telecentric_routine import SideViewCalibration
@@ -190,7 +190,7 @@ def calibrate_cell(devices: CellDevices, clock: Clock, prep: Preparation, proces
     say("LTMI offset from B's hole edges")
     offset = ltmi_offset_mm(devices, clock, b_centre_mm, process.b_hole_radius_mm, steps)
     say("J1 from W5 tilts about B's rim edge-on in C2/C3")
-    edge_on = edge_on_phis_deg(rotation_from_angles(*views.beta_c2_deg), rotation_from_angles(*views.beta_c3_deg))
+    edge_on = edge_on_phis_deg(views.R_c2_w1, views.R_c3_w1)
     j1 = measure_j1(devices, clock, steps.j1, centre_phi_deg=edge_on, progress=say).j1
     say("J2 from W4 moves, top view over A")
     move(devices.w1, clock, {"x": prep.a_center_xy_mm[0], "y": prep.a_center_xy_mm[1], "z": prep.a_top_z_mm})
@@ -200,4 +200,5 @@ def calibrate_cell(devices: CellDevices, clock: Clock, prep: Preparation, proces
         ltmi_offset_mm=offset, beta_c2_deg=views.beta_c2_deg, beta_c3_deg=views.beta_c3_deg,
         J1=(tuple(j1[0]), tuple(j1[1])), J2=(tuple(j2[0]), tuple(j2[1])),
         c1_um_per_px=um_per_px, c2_um_per_px=views.c2_um_per_px, c3_um_per_px=views.c3_um_per_px, source=source,
+        rotation_reading=views.rotation_reading,
     )

@@ -19,6 +19,15 @@ orthographic view maps world points affinely, image = A p + t, and A's two rows 
 rows of R, so k is their common length, from a linear least-squares fit of the known W1 positions (W1
 carries the ball) against the ball's image positions. The views' design pixel size
 (cell.design_values.SIDE_VIEW_DESIGN_UM_PER_PX) only sizes the search for the ball's silhouette.
+
+Reading of the angles. The fit is of the whole rotation (three free angles cover every rotation), so the
+scene decides the matrix C_R_W1 whatever convention the cameras were mounted or specified in: a view rotated
+by Rz Ry Rx of some angles, or by its transpose, or by the paper's printed reading of them, is measured as
+that matrix, and eqs (4)-(5) use it as measured. What the scene cannot decide is which three numbers label
+it: the readings of perception.rotation give the same matrix and the same residual (docs/
+rotation_convention.md). The routine writes its betas in `BallCalibrationSteps.rotation_reading` ("eq12",
+the camera model's, unless asked otherwise) and says so in the result, which the calibration record
+carries, so the record rebuilds the measured matrix exactly.
 """
 
 from __future__ import annotations
@@ -44,6 +53,7 @@ from perception.calibration import (
     project_telecentric,
 )
 from perception.errors import PerceptionError
+from perception.rotation import RotationReading, angles_for_reading_deg, rotation_for_reading
 
 log = logging.getLogger(__name__)
 Beta = tuple[float, float, float]
@@ -85,6 +95,8 @@ class BallCalibrationSteps:
     reject_factor, reject_floor_px: a point whose image residual exceeds reject_factor times the median
     residual (4 medians of a 2-D normal residual are 3.4 sigma) and reject_floor_px is dropped and the view
     fitted again (a frame caught in a vibration burst, a point W1 did not land on).
+    rotation_reading: the reading (perception.rotation) the measured rotations' betas are written in; it
+    changes the three numbers, never the measured matrix.
     """
 
     w1_centre_mm: tuple[float, float, float] = (3.0, 2.0, 1.53)
@@ -98,16 +110,29 @@ class BallCalibrationSteps:
     min_points: int = 12
     reject_factor: float = 4.0
     reject_floor_px: float = 0.05
+    rotation_reading: RotationReading = "eq12"
 
 
 @dataclass(frozen=True)
 class SideViewCalibration:
-    """What the ball scene measured: each view's rotation against W1 (deg, eq 12) and pixel size (um/px)."""
+    """What the ball scene measured: each view's rotation against W1 as (beta_x, beta_y, beta_z) deg under
+    `rotation_reading` (perception.rotation), and pixel size (um/px)."""
 
     beta_c2_deg: Beta
     beta_c3_deg: Beta
     c2_um_per_px: float
     c3_um_per_px: float
+    rotation_reading: RotationReading = "eq12"
+
+    @property
+    def R_c2_w1(self) -> np.ndarray:  # noqa: N802 (the paper's name)
+        """C2_R_W1 (3x3) as measured: world to C2 components."""
+        return rotation_for_reading(self.beta_c2_deg, self.rotation_reading)
+
+    @property
+    def R_c3_w1(self) -> np.ndarray:  # noqa: N802 (the paper's name)
+        """C3_R_W1 (3x3) as measured: world to C3 components."""
+        return rotation_for_reading(self.beta_c3_deg, self.rotation_reading)
 
 
 def grid_targets(steps: BallCalibrationSteps) -> list[dict[str, float]]:
@@ -124,8 +149,9 @@ def grid_targets(steps: BallCalibrationSteps) -> list[dict[str, float]]:
 
 def solve_view(view: View, world_mm: np.ndarray, image_px: np.ndarray,
                k_px_per_mm: float) -> tuple[Beta, TelecentricCalibration]:
-    """(beta_x, beta_y, beta_z) deg of view `view` against W1 from world points (m, 3) mm and their image
-    points (m, 2) px (u right, v down), and the solver's result (for N = P R P^T, see the module doc)."""
+    """(beta_x, beta_y, beta_z) deg ("eq12" reading) of view `view` against W1 from world points (m, 3) mm
+    and their image points (m, 2) px (u right, v down), and the solver's result (for N = P R P^T, see the
+    module doc)."""
     P = VIEW_AXES[view]
     world = np.asarray(world_mm, dtype=float) @ P.T
     image = np.asarray(image_px, dtype=float) * np.array([1.0, -1.0])
@@ -200,14 +226,18 @@ def calibrate_views(sim: SimCell, clock: Clock, progress: Callable[[str], object
         if m < steps.min_points:
             raise BallCalibrationError(
                 "too_few_ball_points", f"{view} found the ball at {m} positions, need {steps.min_points}")
-        pixel_um, beta, fit, kept = _robust_view_fit(view, np.array(world[view]), np.array(image[view]), steps)
-        if not (fit.rms_px <= steps.max_rms_px and all(math.isfinite(b) for b in beta)):
+        pixel_um, beta_eq12, fit, kept = _robust_view_fit(view, np.array(world[view]), np.array(image[view]),
+                                                          steps)
+        if not (fit.rms_px <= steps.max_rms_px and all(math.isfinite(b) for b in beta_eq12)):
             raise BallCalibrationError(
                 "poor_fit", f"{view}: RMS image residual {fit.rms_px:.3f} px > {steps.max_rms_px} px")
+        # The measured matrix, relabelled in the reading asked for (the same matrix, other numbers).
+        beta = angles_for_reading_deg(rotation_for_reading(beta_eq12, "eq12"), steps.rotation_reading)
         betas[view], pixels_um[view] = beta, pixel_um
-        say(f"  {view}: {pixel_um:.4f} um/px, beta = ({beta[0]:.3f}, {beta[1]:.3f}, {beta[2]:.3f}) deg from "
-            f"{kept} points ({m - kept} rejected), RMS residual {fit.rms_px:.3f} px, {fit.iterations} LM steps")
-    return SideViewCalibration(betas["c2"], betas["c3"], pixels_um["c2"], pixels_um["c3"])
+        say(f"  {view}: {pixel_um:.4f} um/px, beta = ({beta[0]:.3f}, {beta[1]:.3f}, {beta[2]:.3f}) deg "
+            f"({steps.rotation_reading} reading) from {kept} points ({m - kept} rejected), RMS residual "
+            f"{fit.rms_px:.3f} px, {fit.iterations} LM steps")
+    return SideViewCalibration(betas["c2"], betas["c3"], pixels_um["c2"], pixels_um["c3"], steps.rotation_reading)
 
 
 def point_residuals_px(view: View, world_mm: np.ndarray, image_px: np.ndarray, k_px_per_mm: float,

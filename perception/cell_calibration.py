@@ -4,14 +4,14 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass, fields
+from dataclasses import MISSING, dataclass, fields
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from perception.errors import CalibrationError
-from perception.rotation import rotation_from_angles
+from perception.rotation import ROTATION_READINGS, RotationReading, rotation_for_reading
 
 _FORMAT = "microcell.cell_calibration"
 _VERSION = 1
@@ -50,12 +50,17 @@ class CellCalibration:
     """Calibrated constants of the cell.
 
     ltmi_offset_mm: laser spot minus C1 optic axis, (dx, dy) in world x, y, mm (eqs 1-2).
-    beta_c2_deg, beta_c3_deg: (beta_x, beta_y, beta_z) of C2 and C3 against W1, degrees (eq 12).
+    beta_c2_deg, beta_c3_deg: (beta_x, beta_y, beta_z) of C2 and C3 against W1, degrees, read as
+    `rotation_reading` says.
     J1: attitude Jacobian (eq 20), J2: centre Jacobian (eq 21), 2x2 each, dimensionless.
     c1_um_per_px, c2_um_per_px, c3_um_per_px: pixel equivalents (delta) of the three cameras, um/px, as
     measured (C1 by W1 moves against B's hole, C2 and C3 on the calibration-ball scene), not their design
     values.
     source: where the numbers came from (e.g. "calibrate 2026-01-02 seed 7", "nominal").
+    rotation_reading: how the betas make C2_R_W1 and C3_R_W1 (perception.rotation, docs/rotation_convention.md):
+    "eq12" (R = Rz Ry Rx, the camera model's, what `cell calibrate` writes) or "paper_printed" (eq 12 at the
+    negated angles, the reading in which the paper's published betas give its printed matrices). Optional in
+    the JSON: a record without it (every record before it existed) was written in "eq12" and is read so.
 
     Lists are accepted and stored as tuples; every field is validated on construction.
     """
@@ -69,6 +74,7 @@ class CellCalibration:
     c2_um_per_px: float
     c3_um_per_px: float
     source: str
+    rotation_reading: RotationReading = "eq12"
 
     def __post_init__(self) -> None:
         # Normalise through object.__setattr__ (frozen): JSON gives lists, the record keeps tuples.
@@ -88,16 +94,19 @@ class CellCalibration:
             set_(self, name, value)
         if not isinstance(self.source, str):
             raise CalibrationError("source", f"expected a string, got {self.source!r}")
+        if not isinstance(self.rotation_reading, str) or self.rotation_reading not in ROTATION_READINGS:
+            raise CalibrationError("rotation_reading", f"expected one of {', '.join(ROTATION_READINGS)}, "
+                                                       f"got {self.rotation_reading!r}")
 
     @property
     def R_c2_w1(self) -> np.ndarray:  # noqa: N802 (the paper's name, part of the API)
-        """Rotation C2_R_W1 (3x3) from beta_c2_deg, eq (12)."""
-        return rotation_from_angles(*self.beta_c2_deg)
+        """Rotation C2_R_W1 (3x3) from beta_c2_deg under `rotation_reading`: world to C2 components (eq 4)."""
+        return rotation_for_reading(self.beta_c2_deg, self.rotation_reading)
 
     @property
     def R_c3_w1(self) -> np.ndarray:  # noqa: N802 (the paper's name, part of the API)
-        """Rotation C3_R_W1 (3x3) from beta_c3_deg, eq (12)."""
-        return rotation_from_angles(*self.beta_c3_deg)
+        """Rotation C3_R_W1 (3x3) from beta_c3_deg under `rotation_reading`: world to C3 components (eq 5)."""
+        return rotation_for_reading(self.beta_c3_deg, self.rotation_reading)
 
     def to_dict(self) -> dict[str, Any]:
         """A JSON-ready dict with a format tag and version."""
@@ -117,7 +126,10 @@ class CellCalibration:
 
     @classmethod
     def from_dict(cls, data: Any) -> CellCalibration:
-        """Build from a dict as written by `to_dict`; a missing, unknown or malformed field is named."""
+        """Build from a dict as written by `to_dict`; a missing, unknown or malformed field is named.
+
+        Fields with a default (rotation_reading) may be absent: records written before them still load.
+        """
         if not isinstance(data, dict):
             raise CalibrationError("", f"expected a JSON object, got {type(data).__name__}")
         data = dict(data)
@@ -128,7 +140,7 @@ class CellCalibration:
         if version != _VERSION:
             raise CalibrationError("version", f"unsupported version {version!r} (this code reads {_VERSION})")
         names = [f.name for f in fields(cls)]
-        missing = [n for n in names if n not in data]
+        missing = [f.name for f in fields(cls) if f.name not in data and f.default is MISSING]
         if missing:
             raise CalibrationError(missing[0], f"missing (all missing: {', '.join(missing)})")
         unknown = sorted(set(data) - set(names))
