@@ -36,6 +36,12 @@ class ServoParams(BaseModel):
                     "calibrated Jacobian instead of the PI/PID increment (None: the paper's controller only)",
     )
     feedforward_gain: float = Field(default=0.9, gt=0.0, le=1.0, description="share of the error one such step takes")
+    settle_mean_tolerance: float | None = Field(
+        default=None, gt=0.0, le=100.0,
+        description="once settled (n_T periods inside tolerance, the stage held still), the mean error of those "
+                    "periods must be inside this too, or one step of that mean is taken and the settling starts "
+                    "again: the mean of n_T readings tells an offset from the noise (None: the paper's rule only)",
+    )
 
 
 def _attitude() -> ServoParams:
@@ -115,11 +121,24 @@ class ProcessParams(BaseModel):
     ltmi_samples_depth: int = Field(
         default=5, ge=1, le=50, description="readings averaged on B's floor, at P2' and per depth period"
     )
+    ltmi_samples_reference: int = Field(
+        default=15, ge=1, le=100,
+        description="readings averaged where the optimised profile measures a height once to refer to it later "
+                    "(B's floor, the top-surface reference): 0.67 um of noise per reading leaves 0.17 um",
+    )
+    glue_shrinkage_percent: float = Field(
+        default=3.0, ge=0.0, le=20.0,
+        description="the glue's linear shrinkage in the cure (datasheet: a few per cent of the film): the "
+                    "optimised profile sets the gap that much wider so that it shrinks onto the target",
+    )
     servo_retries: int = Field(default=2, ge=1, le=10)
     reacquire_budget: int = Field(default=2, ge=0, le=20, description="re-acquisitions before fallback")
     fallback_min_inlier_share: float = Field(default=0.6, gt=0.0, le=1.0)
     cure_time_s: float = Field(
-        default=10.5, ge=0.1, le=600.0, description="UV dose delivered, s at nominal intensity: 0.1 s to 10 min"
+        default=13.2, ge=0.1, le=600.0,
+        description="UV exposure, s at the lamp's rated intensity (0.1 s to 10 min). Derived: the glue's 10 s "
+                    "dose with a 5 % margin (10.5 s), over the dimmest lamp its datasheet allows (0.8 of rated, "
+                    "+-20 %): 10.5 / 0.8 = 13.1 s, rounded up. The lamp reports time, not the dose received",
     )
     lift_clear_mm: float = Field(
         default=1.0, ge=0.1, le=50.0,

@@ -51,17 +51,29 @@ class ComputeBFloor(CellLeaf):
         return Status.SUCCESS
 
 
+def a_thickness_mm(leaf: CellLeaf, measured: bool) -> float:
+    """A's thickness (mm): as the cell measured it (`a/thickness_mm`) if `measured`, else the nominal one."""
+    return float(leaf.get("a/thickness_mm")) if measured else leaf.ctx.process.a_thickness_mm
+
+
 class ComputeDepthTarget(CellLeaf):
     """Target height (mm) of A's upper surface at the LTMI point: B's floor there + d_A + glue gap.
 
     W1's z has moved (refocus) since B's floor was measured, and each move lands with its repeatability
     error, which the LTMI's zero follows. B's top surface, measured then and now at the same place,
     carries that shift over to the floor height.
+
+    The paper's target uses A's nominal thickness and the glue gap as such. `measured_thickness` uses A's
+    thickness as the cell measured it (`a/thickness_mm`), `shrinkage_percent` widens the gap by the glue's
+    shrinkage so that the cured film is the target.
     """
 
-    def __init__(self, name: str) -> None:
-        super().__init__(name, reads=("depth/a_point", "b/floor_point", "a/normal", "b/top_ref_point",
-                                      "depth/top_ref_point"), writes=("depth/target_z_mm", "depth/point_xy"))
+    def __init__(self, name: str, *, measured_thickness: bool = False, shrinkage_percent: float = 0.0) -> None:
+        reads = ("depth/a_point", "b/floor_point", "a/normal", "b/top_ref_point", "depth/top_ref_point")
+        super().__init__(name, reads=reads + (("a/thickness_mm",) if measured_thickness else ()),
+                         writes=("depth/target_z_mm", "depth/cured_target_z_mm", "depth/point_xy"))
+        self.measured_thickness = measured_thickness
+        self.shrinkage_percent = shrinkage_percent
 
     def update(self) -> Status:
         a_point = self.get("depth/a_point")
@@ -69,8 +81,11 @@ class ComputeDepthTarget(CellLeaf):
         now, then = self.get("depth/top_ref_point"), self.get("b/top_ref_point")
         shift_mm = now[2] - plane_z_mm(then, self.get("a/normal"), (now[0], now[1]))
         process = self.ctx.process
-        target = floor_z + shift_mm + process.a_thickness_mm + process.glue_gap_um / 1000.0
+        gap_mm = process.glue_gap_um / 1000.0 / (1.0 - self.shrinkage_percent / 100.0)
+        cured_mm = floor_z + shift_mm + a_thickness_mm(self, self.measured_thickness) + process.glue_gap_um / 1000.0
+        target = cured_mm - process.glue_gap_um / 1000.0 + gap_mm
         self.set("depth/target_z_mm", target)
+        self.set("depth/cured_target_z_mm", cured_mm)
         self.set("depth/point_xy", (a_point[0], a_point[1]))
         self.feedback_message = (f"target {target:.4f} mm, now {(a_point[2] - target) * 1000:+.1f} um "
                                  f"(reference shift {shift_mm * 1000:+.2f} um)")

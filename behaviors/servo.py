@@ -32,6 +32,8 @@ class Servo:
     next_boundary_s: float | None = None
     last_error: list[float] = field(default_factory=list)
     reacquisitions: int = 0
+    still_errors: list[list[float]] = field(default_factory=list)  # errors of the periods held still, in a row
+    mean_stepped: bool = False  # the settle rule on the mean has stepped once this run
 
     def __post_init__(self) -> None:
         self.settle = SettleCounter(self.params.tolerance, self.params.n_settle)
@@ -43,6 +45,8 @@ class Servo:
         self.next_boundary_s = None
         self.last_error = []
         self.reacquisitions = 0
+        self.still_errors = []
+        self.mean_stepped = False
 
 
 def pi_servo(name: str, params: ServoParams, jacobian: np.ndarray, unit: str) -> Servo:
@@ -122,6 +126,22 @@ class WaitPeriod(CellLeaf):
         return Status.SUCCESS if self.ctx.now_s() >= self._start_s - 1e-9 else Status.RUNNING
 
 
+def mean_offset_step(servo: Servo) -> np.ndarray | None:
+    """The model step (delta u, as the controller's) that removes the mean error of the n_T periods the servo
+    has just settled over, when that mean exceeds `settle_mean_tolerance`; None when it does not (or no
+    such rule is set). The mean of n_T readings of a still stage has 1/sqrt(n_T) of one reading's noise."""
+    tolerance = servo.params.settle_mean_tolerance
+    if tolerance is None or servo.mean_stepped or len(servo.still_errors) < servo.params.n_settle:
+        return None
+    mean = np.mean(np.asarray(servo.still_errors[-servo.params.n_settle:], dtype=float), axis=0)
+    if float(np.max(np.abs(mean))) <= tolerance:
+        return None
+    controller = servo.controller
+    if isinstance(controller, IncrementalPI):
+        return np.asarray(controller.inverse_jacobian @ mean)
+    return np.atleast_1d(mean)
+
+
 class ServoStep(CellLeaf):
     """End of a control period: error in, settle rule, controller step out to a stage, wait for it.
 
@@ -151,16 +171,29 @@ class ServoStep(CellLeaf):
         servo.last_error = [float(e) for e in error]
         in_tolerance = float(np.max(np.abs(error))) <= servo.params.tolerance
         servo.settle.update(float(np.max(np.abs(error))))
+        if in_tolerance:
+            servo.still_errors.append(servo.last_error)
+        else:
+            servo.still_errors = []
         step = self._controller_step(error)
         output: np.ndarray = np.zeros_like(error)
+        mean_step = False
         # Inside tolerance the joints hold still: a step that small is below the stage's repeatability,
         # and every move would add its landing error to the error being settled.
         if not in_tolerance:
             output = np.atleast_1d(self.apply(step))
+        elif servo.settle.settled and (offset := mean_offset_step(servo)) is not None:
+            # One such step per run; one more period inside tolerance then confirms it (the step is the
+            # model's, of a tenth of a micrometre: it cannot throw the servo far).
+            output = np.atleast_1d(self.apply(offset))
+            servo.settle.count = servo.params.n_settle - 1
+            servo.still_errors = []
+            servo.controller.reset()
+            servo.mean_stepped = mean_step = True
         payload: dict[str, Any] = {
             "controller": servo.name, "period": servo.periods, "error": servo.last_error,
             "output": [float(o) for o in output], "unit": servo.unit, "in_tolerance": in_tolerance,
-            "settled_count": servo.settle.count,
+            "settled_count": servo.settle.count, "mean_step": mean_step,
         }
         self.ctx.emit("/controller", payload)
 

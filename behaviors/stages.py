@@ -69,7 +69,7 @@ def top_reference_point(leaf: CellLeaf, attempt: int) -> tuple[float, float]:
     return float(c[0] + TOP_REFERENCE_MM * np.cos(angle)), float(c[1] + TOP_REFERENCE_MM * np.sin(angle))
 
 
-def _same_place_as(key: str) -> PointFn:
+def same_place_as(key: str) -> PointFn:
     """The x-y of an earlier LTMI point, on every attempt (a reference must be re-read where it was)."""
 
     def point(leaf: CellLeaf, attempt: int) -> tuple[float, float]:
@@ -216,19 +216,21 @@ def fine_centre(control: ControlParams, process: ProcessParams, cal: CellCalibra
     return StageTimer("fine_centre", Retry("Retry[CentreServo]", loop, process.servo_retries))
 
 
+def p2_prime_point(leaf: CellLeaf, attempt: int) -> tuple[float, float]:
+    """P2' on A: at B's floor point, turned round B's centre on each retry."""
+    b = leaf.get("b/floor_point")
+    angle = np.deg2rad(PROBE_ROTATION_DEG * attempt)
+    c = leaf.get("b/center_mm")
+    dx, dy = b[0] - c[0], b[1] - c[1]
+    return (float(c[0] + dx * np.cos(angle) - dy * np.sin(angle)),
+            float(c[1] + dx * np.sin(angle) + dy * np.cos(angle)))
+
+
 def measure_p2_prime(process: ProcessParams) -> Behaviour:
     """Stage II: LTMI on A's upper surface at P2' (next to B's floor point) and the depth target."""
-
-    def point(leaf: CellLeaf, attempt: int) -> tuple[float, float]:
-        b = leaf.get("b/floor_point")
-        angle = np.deg2rad(PROBE_ROTATION_DEG * attempt)
-        c = leaf.get("b/center_mm")
-        dx, dy = b[0] - c[0], b[1] - c[1]
-        return (float(c[0] + dx * np.cos(angle) - dy * np.sin(angle)),
-                float(c[1] + dx * np.sin(angle) + dy * np.cos(angle)))
-
+    point = p2_prime_point
     return StageTimer("p2_measure", Sequence("MeasureP2Prime", memory=True, children=[
-        ltmi_point("MeasureBTopRefAgain", _same_place_as("b/top_ref_point"), "depth/top_ref_point",
+        ltmi_point("MeasureBTopRefAgain", same_place_as("b/top_ref_point"), "depth/top_ref_point",
               ("b/top_ref_point",), process.ltmi_retries, process.ltmi_samples_depth),
         ltmi_point("MeasureP2Prime", point, "depth/a_point", ("b/floor_point", "b/center_mm"), process.ltmi_retries,
               process.ltmi_samples_depth),
@@ -242,7 +244,7 @@ def fine_depth(control: ControlParams, process: ProcessParams) -> Behaviour:
 
     period = Sequence("DepthPeriod", memory=True, children=[
         WaitPeriod("DepthTick", servo),
-        ltmi_point("ReadDepth", _same_place_as("depth/point_xy"), "depth/a_point", ("depth/point_xy",),
+        ltmi_point("ReadDepth", same_place_as("depth/point_xy"), "depth/a_point", ("depth/point_xy",),
                    process.ltmi_retries, process.ltmi_samples_depth),
         DepthStep("DepthStep", servo)])
     loop = ServoLoop("DepthServo", period, servo)

@@ -125,7 +125,10 @@ CONTROLLER = _record(
         "unit": STRING,
         "in_tolerance": {"type": "boolean"},
         "settled_count": {"type": "integer", "minimum": 0},
+        # true in the period the settle rule on the mean stepped (ServoParams.settle_mean_tolerance)
+        "mean_step": {"type": "boolean"},
     },
+    optional=("mean_step",),  # logs written before the rule existed do not have it
 )
 
 PERCEPTION = _record(

@@ -65,6 +65,7 @@ EXAMPLE_PAYLOADS: dict[str, dict[str, Any]] = {
         "unit": "deg",
         "in_tolerance": False,
         "settled_count": 0,
+        "mean_step": False,
     },
     "/perception": {
         "tick": 20,

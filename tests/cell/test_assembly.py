@@ -43,7 +43,9 @@ def test_default_run_succeeds_within_the_papers_accuracy(runs: dict[str, tuple[R
     assert result.outcome == "success", result.failures
     assert result.supervisor == "completed"
     _within_paper(result)
-    assert set(result.measured) == {"center_um", "depth_um", "attitude_deg"}
+    assert set(result.measured) >= {"center_um", "depth_um", "attitude_deg"}
+    # The optimised profile measures the depth again after the cure, before the release.
+    assert set(result.measured) >= {"depth_before_cure_um", "depth_after_cure_um"}
 
 
 def test_log_has_one_tick_message_per_tick_and_replay_agrees(runs: dict[str, tuple[RunResult, Path]]) -> None:

@@ -9,7 +9,7 @@ import pytest
 
 from cell.cli import build_parser
 from tests.cell.cli_helpers import assert_one_error_line, run_cell
-from tests.cell.worlds import IDEAL_SEED1, ideal_calibrated_config_file
+from tests.cell.worlds import ideal_calibrated_config_file, ideal_seed1_figures
 
 
 @pytest.mark.parametrize("command", ["run", "campaign", "budget"])
@@ -38,8 +38,8 @@ def test_severity_on_the_ideal_world_changes_nothing(tmp_path: Path, capsys: pyt
                              "--out", str(tmp_path / "run.mcap")], capsys)
     assert code == 0
     result = json.loads(out)
-    assert (result["truth"]["center_um"], result["truth"]["depth_um"], result["sim_time_s"]) == (
-        IDEAL_SEED1["center_um"], IDEAL_SEED1["depth_um"], IDEAL_SEED1["sim_time_s"])
+    assert (result["truth"]["center_um"], result["truth"]["depth_um"], result["sim_time_s"]) == \
+        ideal_seed1_figures(tmp_path, lambda args: run_cell(args, capsys))
 
 
 def test_the_campaign_summary_records_the_severity(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -20,7 +20,7 @@ from devices.clock import SimClock
 from devices.sim import SimCell, SimConfig
 from devices.sim.error_budget import ERROR_SOURCES, ErrorSource
 from tests.cell.cli_helpers import run_cell
-from tests.cell.worlds import IDEAL_CALIBRATION, IDEAL_SEED1, IDEAL_TOML
+from tests.cell.worlds import IDEAL_CALIBRATION, IDEAL_TOML, ideal_seed1_figures
 
 IDEAL = SimConfig(world="ideal")
 
@@ -86,7 +86,7 @@ def test_a_source_on_changes_what_the_cell_sees(
 
 def test_the_paper_world_at_severity_0_assembles_as_the_ideal_world(
         tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    """`cell run --seed 1 --severity 0` on the default (paper) world: the ideal world's pinned run, to the bit."""
+    """`cell run --seed 1 --severity 0` on the default (paper) world: the ideal world's run, to the bit."""
     calibration = tmp_path / "ideal-calibration.json"
     calibration.write_text(IDEAL_CALIBRATION.to_json(), encoding="utf-8")
     config = tmp_path / "paper.toml"
@@ -96,5 +96,5 @@ def test_the_paper_world_at_severity_0_assembles_as_the_ideal_world(
                              "--out", str(tmp_path / "run.mcap")], capsys)
     assert code == 0
     result = json.loads(out)
-    assert (result["truth"]["center_um"], result["truth"]["depth_um"], result["sim_time_s"]) == (
-        IDEAL_SEED1["center_um"], IDEAL_SEED1["depth_um"], IDEAL_SEED1["sim_time_s"])
+    assert (result["truth"]["center_um"], result["truth"]["depth_um"], result["sim_time_s"]) == \
+        ideal_seed1_figures(tmp_path, lambda args: run_cell(args, capsys))

@@ -8,6 +8,8 @@ and 4 it aborts the cure under a dim lamp (ReleaseVacuum, release_before_cure: i
 
 from __future__ import annotations
 
+import json
+from collections.abc import Callable
 from pathlib import Path
 
 from cell.config import CellConfig
@@ -50,8 +52,11 @@ def ideal_calibrated_config_file(folder: Path) -> Path:
     return path
 
 
-IDEAL_SEED1 = {"center_um": 0.6229967198619805, "depth_um": 0.1338200757372494, "sim_time_s": 92.4}
-"""`cell run --seed 1` on the ideal world with IDEAL_CALIBRATION, as it ran before the paper world's error
-budget existed (issue #11). The centre error is the referee's since commit f2d40bb (the distance from B's
-hole axis; it was the x-y distance between the centres, 0.6959740659315529 um); the depth is the same to the
-bit; 92.4 s is the sim time at a9a0119 (the 91.3 s once pinned predates the LTMI mounted as built)."""
+def ideal_seed1_figures(folder: Path, run: Callable[[list[str]], tuple[int, str, str]]) -> tuple[float, float, float]:
+    """(true centre um, true depth um, sim time s) of `cell run --seed 1` on the ideal world with
+    IDEAL_CALIBRATION, run now through `run` (the controller changes; the ideal world does not)."""
+    config = ideal_calibrated_config_file(folder)
+    code, out, _ = run(["run", "--seed", "1", "--json", "--config", str(config), "--out", str(folder / "ideal.mcap")])
+    assert code == 0
+    result = json.loads(out)
+    return result["truth"]["center_um"], result["truth"]["depth_um"], result["sim_time_s"]
