@@ -14,12 +14,14 @@ from devices.sim.config import SimConfig
 from devices.sim.disturbance import FrameDisturbance
 from devices.sim.error_budget import ERROR_SOURCES, ErrorSource
 from devices.sim.faults import FaultSpec, parse_faults
+from devices.sim.geometry import Pose
 from devices.sim.glue import Glue, SimUvLamp, SimVacuum, draw_glue
 from devices.sim.imaging import ImagingTrial, draw_imaging
 from devices.sim.ltmi import SimLtmi
 from devices.sim.part_tolerances import AsMadeParts, draw_parts
 from devices.sim.render import NoiseBank
 from devices.sim.side_edge import draw_side_edge
+from devices.sim.side_focus import SideFocus
 from devices.sim.stages import SimStage
 from devices.sim.trial import Preparation, Trial, draw_trial, preparation
 from devices.sim.truth import assembly_truth, state_truth
@@ -30,7 +32,7 @@ from devices.sim.world import World
 # Child generators of the trial seed, spawned in this fixed order (append new ones at the end only, so
 # that existing streams, and thus existing trials, stay as they are).
 _STREAMS = ("trial", "stain_fault", "w1", "w4", "w5", "c1", "c2", "c3", "ltmi", "glue", "noise_bank",
-            *(f"errors_{source}" for source in ERROR_SOURCES))
+            *(f"errors_{source}" for source in ERROR_SOURCES), "w2", "w3")
 
 
 class SimCell:
@@ -101,9 +103,14 @@ class SimCell:
                                     self.error_rng["side_views"])
                      if config.source_scale("side_views") > 0.0 else None)
         self._front = SideView(config.c2, "c2", view_centre, self.as_made.parts, banks[config.c2.shape],
-                               side_edge)
+                               side_edge, self.as_made)
         self._side = SideView(config.c3, "c3", view_centre, self.as_made.parts, banks[config.c3.shape],
-                              side_edge)
+                              side_edge, self.as_made)
+        # The focus stages of the front and side views (the paper's W2, W3): CellDevices.extras["w2"], ["w3"].
+        self.w2 = SideFocus("w2", "y", config.c2.focus_stage, clock, rng["w2"], lambda: self._autofocus_mm("c2"),
+                            before_command=sync)
+        self.w3 = SideFocus("w3", "x", config.c3.focus_stage, clock, rng["w3"], lambda: self._autofocus_mm("c3"),
+                            before_command=sync)
         cameras = ("c1", "c2", "c3")
         self._disturbance = {name: FrameDisturbance(config.disturbances, rng[name]) for name in cameras}
         self._camera_rng = {name: rng[name] for name in cameras}
@@ -118,7 +125,8 @@ class SimCell:
         for fault in self.faults:
             self._apply(fault)
         self.devices = CellDevices(w1=self.w1, w4=self.w4, w5=self.w5, c1=self.c1, c2=self.c2, c3=self.c3,
-                                   ltmi=self.ltmi, vacuum=self.vacuum, uv=self.uv)
+                                   ltmi=self.ltmi, vacuum=self.vacuum, uv=self.uv,
+                                   extras={"w2": self.w2, "w3": self.w3})
 
     # --- what the runner and the evaluator see ---
     def truth(self) -> dict[str, float | int | bool]:
@@ -188,8 +196,19 @@ class SimCell:
             if self.world.vibration.on:  # the ball shakes with W1, the camera on its own
                 centre = centre + self.world.vibration.relative_mm("w1", camera, now)
             return view.render_ball(centre, ball.radius_mm, ball.level, cond, self._camera_rng[name])
+        a, b = self.world.seen_poses(camera)
+        sucker = self.world.sucker_pose()
+        if self.world.vibration.on:  # the sucker shakes with W4, the camera on its own
+            sucker = Pose(sucker.origin_mm + self.world.vibration.relative_mm("w4", camera, now), sucker.rotation)
+        focus = (self.w2 if name == "c2" else self.w3).focus_mm(now)
+        return view.render(b, cond, self._camera_rng[name], a=a, sucker=sucker, focus_mm=focus)
+
+    def _autofocus_mm(self, name: str) -> float:
+        """Where the view's own focusing holds its focal plane now (depth from the views' mid-plane, mm)."""
+        self.world.sync()
+        camera: Literal["c2", "c3"] = "c2" if name == "c2" else "c3"
         _, b = self.world.seen_poses(camera)
-        return view.render(b, cond, self._camera_rng[name])
+        return (self._front if name == "c2" else self._side).autofocus_mm(b)
 
     def _apply(self, fault: FaultSpec) -> None:
         t, target = fault.at_ns, fault.target()

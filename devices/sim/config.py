@@ -150,6 +150,12 @@ class PartsConfig(BaseModel):
     b_counterbore_radius_mm: float = Field(default=1.525, ge=0.01, le=10.0)
     b_counterbore_depth_mm: float = Field(default=0.060, ge=0.005, le=1.0)
     b_outer_radius_mm: float = Field(default=4.0, ge=0.01, le=20.0)
+    sucker_outer_radius_mm: float = Field(
+        default=0.9, ge=0.01, le=10.0,
+        description="outer radius of the vacuum sucker's tube that holds A by its upper face, coaxial with A "
+                    "(stated assumption: a tube sealing on A's ring between its inner 0.5 and outer 1.5 mm "
+                    "radii, thin-walled); the front and side views see it as a dark column rising from A",
+    )
 
     @model_validator(mode="after")
     def _check_nesting(self) -> PartsConfig:
@@ -157,6 +163,11 @@ class PartsConfig(BaseModel):
             raise ValueError(
                 "Expected a_inner_radius_mm < a_outer_radius_mm < b_counterbore_radius_mm, got "
                 f"{self.a_inner_radius_mm}, {self.a_outer_radius_mm}, {self.b_counterbore_radius_mm}"
+            )
+        if not self.sucker_outer_radius_mm < self.a_outer_radius_mm:
+            raise ValueError(
+                "Expected sucker_outer_radius_mm < a_outer_radius_mm (the sucker sits on A's upper face), got "
+                f"{self.sucker_outer_radius_mm}, {self.a_outer_radius_mm}"
             )
         if not self.b_hole_radius_mm < self.b_counterbore_radius_mm < self.b_outer_radius_mm:
             raise ValueError(
@@ -317,7 +328,13 @@ class SideCameraConfig(BaseModel):
     """(beta_x, beta_y, beta_z): true rotation against W1, R = Rz(bz) Ry(by) Rx(bx)."""
     background_level: Level = 200.0
     body_level: Level = 40.0
-
+    """Grey level of an opaque silhouette (B, A, the sucker) on the back-light, before light and illumination."""
+    focus_stage: AxisConfig = Field(
+        default_factory=lambda: AxisConfig(min=-10.0, max=10.0),
+        description="the 1-DOF stage (W2 under C2, W3 under C3) that moves the camera along its optic axis, "
+                    "mm: its position is the focal plane's depth from the views' mid-plane through B's nominal "
+                    "centre (+ away from the camera); 1 mm/s as the SPEC's W2/W3, within +-10 mm",
+    )
 
 
 class DisturbanceConfig(BaseModel):

@@ -136,17 +136,22 @@ class EdgeProfile:
     sigma_px: (cols,) blur sigma of the edge there.
     depth_mm: (cols,) depth of the rim point forming the edge from the view's mid-plane (+ away from the
         camera).
+    focus_mm: depth of the focal plane the blur was computed for (the same axis), mm.
     """
 
     v_px: np.ndarray
     sigma_px: np.ndarray
     depth_mm: np.ndarray
+    focus_mm: float = 0.0
 
 
 def edge_profile(edge: SideEdge, rim_radius_mm: float, to_camera: np.ndarray, top_centre_cam_mm: np.ndarray,
                  lateral_axis: int, shape: tuple[int, int], um_per_px: float, offset_px: tuple[float, float],
-                 blur_sigma_px: float) -> EdgeProfile:
+                 blur_sigma_px: float, focus_mm: float | None = None) -> EdgeProfile:
     """The edge row and blur of every column of a side frame.
+
+    focus_mm: the focal plane's depth where the focus stage (W2, W3) put it; None: where the lens's own
+    focusing puts it (`edge.focus_on_edge`, else `edge.focus_depth_mm`).
 
     to_camera: (3, 3) B's local axes in camera axes (camera rotation @ B's rotation).
     top_centre_cam_mm: (3,) B's top-face centre in camera axes, relative to the view centre, mm.
@@ -176,17 +181,18 @@ def edge_profile(edge: SideEdge, rim_radius_mm: float, to_camera: np.ndarray, to
         higher = z > best_z
         best_z = np.where(higher, z, best_z)
         best_depth = np.where(higher, depth, best_depth)
-    focus_mm = edge.focus_depth_mm
-    if edge.focus_on_edge and inside.any():
-        columns = np.flatnonzero(inside)
-        focus_mm = float(best_depth[columns[np.argmin(np.abs(columns - (cols - 1) / 2.0))]])
+    if focus_mm is None:
+        focus_mm = edge.focus_depth_mm
+        if edge.focus_on_edge and inside.any():
+            columns = np.flatnonzero(inside)
+            focus_mm = float(best_depth[columns[np.argmin(np.abs(columns - (cols - 1) / 2.0))]])
     beyond = np.maximum(np.abs(best_depth - focus_mm) - edge.depth_of_field_mm, 0.0)
     sigma = blur_sigma_px + edge.blur_px_per_mm * beyond
     v = (rows - 1) / 2.0 + offset_px[1] - best_z / mm_per_px
     if inside.all():
         v = gaussian_filter1d(v, float(np.median(sigma)), mode="nearest")
     v = np.where(inside, v, np.inf)
-    return EdgeProfile(v, sigma, best_depth)
+    return EdgeProfile(v, sigma, best_depth, float(focus_mm))
 
 
 def paint_edge(img: np.ndarray, profile: EdgeProfile, level: float) -> None:

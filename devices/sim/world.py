@@ -116,6 +116,14 @@ class World:
             return self.b_pose(t).compose(self._a_on_b)
         return Pose(self._held_origin(self._w4_vector(self._w4.true_position(t))), self._a_rotation)
 
+    def sucker_pose(self, t_ns: int | None = None) -> Pose:
+        """The vacuum sucker's end on W4 at `t_ns` (default: the world's time): origin at the centre of the
+        face it holds A by (A's upper-face centre while it holds A; where that would be once A is let go),
+        z along W4's z axis (the tube's axis), world mm."""
+        t = self._t_ns if t_ns is None else t_ns
+        held = Pose(self._held_origin(self._w4_vector(self._w4.true_position(t))), self._a_rotation)
+        return Pose(held.origin_mm + self._parts.a_thickness_mm * held.normal, self._m_w4)
+
     def a_held(self) -> bool:
         """True while A follows W4 (held by the sucker, not yet bonded or released)."""
         return self._a_on_b is None
