@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 import py_trees
 from py_trees.common import Status
-from py_trees.composites import Sequence
+from py_trees.composites import Selector, Sequence
 
 from behaviors.leaf import CellLeaf
 from behaviors.ltmi import PointFn
@@ -97,11 +97,40 @@ class TrimBAttitude(CellLeaf):
         return Status.RUNNING if self.ctx.devices.w5.is_moving() else Status.SUCCESS
 
 
-def measure_and_trim_b(retries: int, samples: int) -> Behaviour:
-    """LTMI on B's top at three points (each retried on a dropout), B's normal, and the trim of B to A."""
+SECOND_TRIM_ABOVE_DEG = 0.1
+"""A trim larger than this (deg) is measured and trimmed once more: J1's calibration error (~1 %) and W5's
+landing leave a few thousandths of a degree per tenth trimmed. It happens when the side-view servo could not
+finish (B's edge untrusted where B is nearly level in a view: its near and far rims then form the edge at
+depths 8 mm apart, and one lens cannot focus both)."""
+
+
+class TrimWasSmall(CellLeaf):
+    """SUCCESS when the last trim was within SECOND_TRIM_ABOVE_DEG (or none); FAILURE `trim_large` otherwise."""
+
+    def __init__(self, name: str) -> None:
+        super().__init__(name, reads=("attitude/trim_deg",))
+
+    def update(self) -> Status:
+        trim = np.asarray(self.get("attitude/trim_deg"))
+        if float(np.max(np.abs(trim))) <= SECOND_TRIM_ABOVE_DEG:
+            return Status.SUCCESS
+        return self.fail("trim_large", f"trimmed {np.round(trim, 3)} deg: measuring B again")
+
+
+def _plane_and_trim(name: str, retries: int, samples: int) -> Behaviour:
     children: list[Behaviour] = [
-        ltmi_point(f"MeasureBTop{i}", b_top_point(i), f"b/top_p{i}", ("b/center_mm",), retries, samples)
+        ltmi_point(f"{name}Top{i}", b_top_point(i), f"b/top_p{i}", ("b/center_mm",), retries, samples)
         for i in (1, 2, 3)
     ]
-    children += [ComputeBPlane("BPlane"), TrimBAttitude("TrimB")]
-    return Sequence("MeasureAndTrimB", memory=True, children=children)
+    children += [ComputeBPlane(f"{name}Plane"), TrimBAttitude(f"{name}Trim")]
+    return Sequence(name, memory=True, children=children)
+
+
+def measure_and_trim_b(retries: int, samples: int) -> Behaviour:
+    """LTMI on B's top at three points (each retried on a dropout), B's normal, and the trim of B to A; once
+    more if that trim was large."""
+    return Sequence("MeasureAndTrimB", memory=True, children=[
+        _plane_and_trim("MeasureB", retries, samples),
+        Selector("TrimmedFinely", memory=True, children=[
+            TrimWasSmall("TrimWasSmall"), _plane_and_trim("RemeasureB", retries, samples)]),
+    ])

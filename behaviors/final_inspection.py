@@ -118,13 +118,14 @@ class RecordFinalMeasured(CellLeaf):
         return Status.SUCCESS
 
 
-def final_inspection(process: ProcessParams) -> Behaviour:
-    """After the release: LTMI on A's upper surface (P1..P3 round B's centre, where A now is) and on B's top,
-    then the top view over B for A's centre, from frames averaged."""
+def final_inspection(process: ProcessParams, a_radius_mm: float, a_samples: int) -> Behaviour:
+    """After the release: LTMI on A's upper surface (P1..P3 at `a_radius_mm` round B's centre, where A now is,
+    `a_samples` readings each: the nearer A's rim, the less A's bow lifts them) and on B's top, then the top
+    view over B for A's centre, from frames averaged."""
     samples = process.ltmi_samples_depth
     points: list[Behaviour] = [
-        ltmi_point(f"FinalA{i}", guide_point("b/center_mm", i, process.guide_distance_mm), f"final/a_p{i}",
-                   ("b/center_mm",), process.ltmi_retries, samples) for i in (1, 2, 3)]
+        ltmi_point(f"FinalA{i}", guide_point("b/center_mm", i, a_radius_mm), f"final/a_p{i}",
+                   ("b/center_mm",), process.ltmi_retries, a_samples) for i in (1, 2, 3)]
     points += [ltmi_point(f"FinalB{i}", b_top_point(i), f"final/b_p{i}", ("b/center_mm",), process.ltmi_retries,
                           samples) for i in (1, 2, 3)]
     return Sequence("FinalInspection", memory=True, children=[

@@ -8,7 +8,7 @@ _STRICT = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 MAX_GAIN = 10.0  # an incremental gain above 10 overshoots by an order of magnitude every period
 MAX_ATTITUDE_STEP_DEG = 10.0  # W5 tilts B by a few degrees; a larger step per period is no servo step
-MAX_ATTITUDE_TOLERANCE_DEG = 1.0  # the attitude servo aims at 0.01 deg; a degree is no alignment
+MAX_ATTITUDE_TOLERANCE_DEG = 1.0  # Table I settles to 0.3 deg; a degree is no alignment
 MAX_FOCUS_SAMPLES = 500  # frames of one coarse focus sweep (2 * half range / step): the default takes 13
 
 
@@ -44,16 +44,19 @@ class ServoParams(BaseModel):
     )
 
 
+# Table I of the paper: gains, control periods and the accuracy each controller settles to (0.3 deg, 3 um,
+# 2 um), the paper profile's baseline. The optimised profile derives its own tolerances and settle rules from
+# the sensors' noise (behaviors.stages_optimised.optimised_control).
 def _attitude() -> ServoParams:
-    return ServoParams(kp=0.08, ki=0.35, period_s=0.8, tolerance=0.01, max_step=0.5)
+    return ServoParams(kp=0.08, ki=0.35, period_s=0.8, tolerance=0.3, max_step=0.5)
 
 
 def _centre() -> ServoParams:
-    return ServoParams(kp=0.05, ki=0.38, period_s=0.9, tolerance=0.6, max_step=40.0)
+    return ServoParams(kp=0.05, ki=0.38, period_s=0.9, tolerance=3.0, max_step=40.0)
 
 
 def _depth() -> ServoParams:
-    return ServoParams(kp=0.09, ki=0.29, kd=0.04, period_s=1.1, tolerance=0.5, max_step=20.0)
+    return ServoParams(kp=0.09, ki=0.29, kd=0.04, period_s=1.1, tolerance=2.0, max_step=20.0)
 
 
 class ControlParams(BaseModel):

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 import py_trees
 from py_trees.common import ParallelPolicy, Status
-from py_trees.composites import Parallel, Sequence
+from py_trees.composites import Parallel, Selector, Sequence
 
 from behaviors import stages
 from behaviors.b_plane import B_PLANE_RADIUS_MM, measure_and_trim_b
@@ -31,6 +31,7 @@ from behaviors.measure import ComputeAttitudeTarget
 from behaviors.motion import MoveStage, move_by
 from behaviors.params import ControlParams, ProcessParams, ServoParams
 from behaviors.planning import ComputeAPlane, ComputeBFloor, ComputeDepthTarget, RecordPosition
+from behaviors.thickness import measure_a_thickness
 from behaviors.timing import StageTimer
 from perception.attitude import guide_points_mm
 from perception.calibration import CellCalibration
@@ -39,9 +40,16 @@ Behaviour = py_trees.behaviour.Behaviour
 HOVER_CLEARANCE_MM = 0.25  # A's lower surface above B's top while its x-y is still only nominal
 CENTRE_FRAMES = 2  # frames averaged per centre period: vibration and noise are what make it re-settle
 FEEDFORWARD_TIMES_TOLERANCE = 2.0  # feed-forward while the error exceeds this many tolerances
+A_PLANE_RADIUS_MM = 1.25
+"""d of eqs (1)-(2) for A's P1..P3 (the paper profile's is process.guide_distance_mm, 1 mm): A's ring spans 0.5
+to 1.5 mm and its centre is known to +-0.2 mm here, so 1.25 mm keeps the spot on the ring with the widest
+triangle (2.2 mm a side). A's normal is what B is trimmed to, and every 0.01 deg of its error tilts the glue
+gap by 0.2 um across the 1.1-1.3 mm from A's centre to the depth point."""
+A_PLANE_SAMPLES = 8
+"""LTMI readings averaged per point of A's plane: ~0.67 um of noise per reading (and the vibration the LTMI
+reads at its instant) gives A's normal to ~0.012 deg (1 sigma) over that triangle, for 1.4 s more per point."""
 PLANE_SAMPLES = 4
-"""LTMI readings averaged per point of A's and B's planes (P1..P3): 0.67 um of noise per reading gives A's
-normal (1.7 mm triangle) to ~0.014 deg and B's (3.8 mm) to ~0.006 deg, 1 sigma, for 0.6 s more per point."""
+"""LTMI readings averaged per point of B's plane (3.8 mm triangle): ~0.008 deg (1 sigma)."""
 
 
 FLOOR_PROBE_STEP_MM = 0.15  # a probe that found B's hole (B is off its nominal place) tries further out
@@ -81,24 +89,36 @@ def _feedforward(params: ServoParams, gain: float) -> ServoParams:
                                      "feedforward_gain": gain})
 
 
-# The settle rules, derived from each sensor's noise (a rule that tells noise from error): a period counts as
-# settled when its error is inside 2.5 sigma of one period's measurement (noise alone then resets the count in
-# ~1 % of periods, so n_T periods in a row come quickly once the error is gone); settled, the mean of the n_T
-# periods (the stage held still) must be inside 1.5 sigma of that mean, or one step of it is taken.
-DEPTH_PERIOD_TOLERANCE_UM = 0.75
-"""One depth period's reading averages `ltmi_samples_depth` (5) LTMI readings of ~0.67 um noise: 0.30 um."""
-DEPTH_MEAN_TOLERANCE_UM = 0.2
-"""The mean of n_T = 5 such readings: 0.13 um. Below 0.2 um a step would also be under W4's landing error."""
-CENTRE_PERIOD_TOLERANCE_UM = 1.0
-"""One centre period, from CENTRE_FRAMES frames under the paper world's relative vibration (~0.3 um steady,
-bursts to ~1 um) and the fit's ~0.2 um: ~0.4 um."""
-CENTRE_MEAN_TOLERANCE_UM = 0.3
-"""The mean of the n_T = 5 settled periods: ~0.18 um."""
+SIDE_VIEW_TOLERANCE_DEG = 0.05
+"""The side-view attitude servo's tolerance: the side views' own error is ~0.1-0.2 deg (B's rim, the rotation
+matrices' calibration), so settling them tighter buys nothing (their noise, ~0.0006 deg per period, is far
+below it); the LTMI trim (behaviors.b_plane) then takes B to A within TRIM_TOLERANCE_DEG. 0.05 deg keeps the
+trim's step small, where J1 is linear."""
+# The settle rules, derived from each servo's measurement noise (a rule that tells noise from error), as
+# `python benchmarks/servo_noise.py --trials 20` measures it on the paper world (differences of consecutive
+# periods with the stage held still): a period counts as settled when its error is inside the noise's 99th
+# percentile plus W4's landing error (what a step leaves behind), so that neither noise, nor vibration's bursts,
+# nor a residual the stage cannot resolve keeps resetting the count; settled, the mean of the n_T = 5 periods
+# (the stage held still) must be inside 1.5 sigma of that mean, 1.5 sigma / sqrt(5), or one step of it is
+# taken: the accuracy comes from the mean, the period tolerance only decides when to look at it.
+W4_LANDING_UM = 0.3
+"""W4's repeatability (SPEC.md: 0.3 um), what a step lands off by."""
+DEPTH_SIGMA_UM = 0.33
+"""One depth period's reading (5 LTMI readings of ~0.67 um noise, and the vibration the LTMI reads at its
+instant): 0.33 um measured (131 pairs of periods, 20 trials); 99th percentile 0.90 um."""
+DEPTH_PERIOD_TOLERANCE_UM = round(0.90 + W4_LANDING_UM, 2)
+DEPTH_MEAN_TOLERANCE_UM = round(1.5 * DEPTH_SIGMA_UM / 5**0.5, 2)
+CENTRE_SIGMA_UM = 0.19
+"""One centre period (CENTRE_FRAMES frames, relative vibration, the fit), per axis: 0.19 um measured (205 pairs
+of periods, 20 trials); 99th percentile 0.52 um."""
+CENTRE_PERIOD_TOLERANCE_UM = round(0.52 + W4_LANDING_UM, 2)
+CENTRE_MEAN_TOLERANCE_UM = round(1.5 * CENTRE_SIGMA_UM / 5**0.5, 2)
 CENTRE_HOVER_MAX_STEP_UM = 300.0  # A hovers 0.25 mm above B while centred: a long x-y step cannot touch it
 
 
 def optimised_control(control: ControlParams) -> ControlParams:
-    """The same controllers with the feed-forward step far from the target."""
+    """The same controllers with the feed-forward step far from the target, and tolerances and settle rules
+    derived from the sensors' noise (the constants above) in place of Table I's."""
     # Full steps where a step cannot touch anything (B's rotation, A hovering); the depth step keeps a
     # margin short of the target (and DepthStep's minimum-gap clamp still holds).
     centre = _feedforward(control.centre, 1.0).model_copy(
@@ -107,8 +127,8 @@ def optimised_control(control: ControlParams) -> ControlParams:
                                        "settle_mean_tolerance": CENTRE_MEAN_TOLERANCE_UM})
     depth = _feedforward(control.depth, 0.95).model_copy(update={"tolerance": DEPTH_PERIOD_TOLERANCE_UM,
                                                                  "settle_mean_tolerance": DEPTH_MEAN_TOLERANCE_UM})
-    return control.model_copy(update={"attitude": _feedforward(control.attitude, 1.0), "centre": centre,
-                                      "depth": depth})
+    attitude = _feedforward(control.attitude, 1.0).model_copy(update={"tolerance": SIDE_VIEW_TOLERANCE_DEG})
+    return control.model_copy(update={"attitude": attitude, "centre": centre, "depth": depth})
 
 
 def measure_a_attitude(prep: Preparation, process: ProcessParams, cal: CellCalibration) -> Behaviour:
@@ -123,7 +143,7 @@ def measure_a_attitude(prep: Preparation, process: ProcessParams, cal: CellCalib
         current = leaf.ctx.devices.w4.target()
         return {"x": current["x"] + float(w4_step[0]), "y": current["y"] + float(w4_step[1])}
 
-    first_point = ltmi_w1_target_mm((a_centre[0] - process.guide_distance_mm, a_centre[1]), cal)
+    first_point = ltmi_w1_target_mm((a_centre[0] - A_PLANE_RADIUS_MM, a_centre[1]), cal)
     children: list[Behaviour] = [
         Parallel("MeetHalfWay", policy=ParallelPolicy.SuccessOnAll(), children=[
             MoveStage("MoveATowardLtmi", "w4", w4_target),
@@ -132,9 +152,9 @@ def measure_a_attitude(prep: Preparation, process: ProcessParams, cal: CellCalib
         SeedBlackboard("NominalACentre", "a/center_mm", a_centre),
     ]
     for i in (1, 2, 3):
-        point = stages.guide_point("a/center_mm", i, process.guide_distance_mm)
+        point = stages.guide_point("a/center_mm", i, A_PLANE_RADIUS_MM)
         children.append(stages.ltmi_point(f"MeasureP{i}", point, f"a/p{i}", ("a/center_mm",), process.ltmi_retries,
-                                          PLANE_SAMPLES))
+                                          A_PLANE_SAMPLES))
     children += [ComputeAttitudeTarget("AttitudeTarget"), ComputeAPlane("APlane")]
     return StageTimer("attitude_measure", Sequence("MeasureA", memory=True, children=children))
 
@@ -145,8 +165,11 @@ def attitude_while_travelling(prep: Preparation, process: ProcessParams, control
     first = guide_points_mm(prep.b_center_xy_mm, B_PLANE_RADIUS_MM)[0]
     w1_xy = ltmi_w1_target_mm((float(first[0]), float(first[1])), cal)
     to_b = MoveStage("ToBTopPoint", "w1", lambda leaf: {"x": w1_xy[0], "y": w1_xy[1], "z": prep.b_floor_z_mm})
-    return Parallel("AttitudeWhileTravelling", policy=ParallelPolicy.SuccessOnAll(), children=[
-        stages.attitude_servo(control, process, cal), to_b])
+    # The side views bring B near A; the LTMI trim after finishes it, so a side-view servo that cannot
+    # finish (B's edge untrusted, nearly level in a view) hands a larger trim to the LTMI, not an abort.
+    servo = Selector("SideViewsBestEffort", memory=True, children=[
+        stages.attitude_servo(control, process, cal), py_trees.behaviours.Success("LeaveItToTheLtmi")])
+    return Parallel("AttitudeWhileTravelling", policy=ParallelPolicy.SuccessOnAll(), children=[servo, to_b])
 
 
 def _focus_on_floor(prep: Preparation) -> Any:
@@ -202,25 +225,24 @@ def coarse_to_hover(process: ProcessParams, cal: CellCalibration) -> Behaviour:
     ]))
 
 
-APPROACH_EXTRA_GAP_UM = 10.0
-"""The open-loop approach stops this far above the glue gap; the depth servo does the rest. Its error: B's
-counterbore depth (+-2 um, the hover height counts from B's nominal top), B's floor from the LTMI (~1 um), W4's
-landing (~1 um): 10 um keeps A's lower surface above the stages' 15 um near-contact zone, where one command
-may lower A by at most 10 um."""
+APPROACH_EXTRA_GAP_UM = 5.0
+"""The approach stops this far above the depth target; the depth servo does the rest. The drop comes from the
+LTMI's reading of A at P2' (hovering) against the target computed at that same place, so its error is one
+reading's (~0.3 um), W4's landing (~1 um) and the vibration at that instant (~1 um): 5 um keeps the first servo
+step inside the stages' near-contact limit (10 um per command within 15 um of B's floor)."""
 
 
 def approach(process: ProcessParams) -> Behaviour:
-    """x-y aligned to a micrometre: lower A from the hover height straight into the counterbore, to the
-    glue gap plus a margin for the open-loop error (z only), A's measured thickness taken into account (the
-    hover height was set from its nominal one); the depth servo finishes it."""
-    hover_gap_mm = process.b_counterbore_depth_mm + HOVER_CLEARANCE_MM
-    drop_mm = hover_gap_mm - (process.glue_gap_um + APPROACH_EXTRA_GAP_UM) / 1000.0
+    """x-y aligned to a micrometre: lower A from the hover height straight into the counterbore, to
+    APPROACH_EXTRA_GAP_UM above the depth target, by the height error the LTMI has just read at P2' (z only);
+    the depth servo finishes it. (A height from the attitude stage would carry W1's straightness over the
+    several millimetres between where A and B were measured: micrometres.)"""
 
     def z_target(leaf: CellLeaf) -> dict[str, float]:
-        thicker_mm = float(leaf.get("a/thickness_mm")) - process.a_thickness_mm
-        return {"z": leaf.ctx.devices.w4.target()["z"] - drop_mm + thicker_mm}
+        error_mm = float(leaf.get("depth/a_point")[2]) - float(leaf.get("depth/target_z_mm"))
+        return {"z": leaf.ctx.devices.w4.target()["z"] - error_mm + APPROACH_EXTRA_GAP_UM / 1000.0}
 
-    return StageTimer("approach", MoveStage("ApproachZ", "w4", z_target, reads=("a/thickness_mm",)))
+    return StageTimer("approach", MoveStage("ApproachZ", "w4", z_target, reads=("depth/a_point", "depth/target_z_mm")))
 
 
 def optimised_assembly(prep: Preparation, process: ProcessParams, control: ControlParams,
@@ -237,20 +259,21 @@ def optimised_assembly(prep: Preparation, process: ProcessParams, control: Contr
         Sequence("StageII_Alignment", memory=True, children=[
             measure_b(prep, process), coarse_to_hover(process, cal), measure_thickness(process),
             stages.fine_centre(fast, process, cal, average_frames=CENTRE_FRAMES),
-            approach(process), to_depth_point(process), stages.fine_depth(fast, process)]),
+            to_depth_point(process), approach(process), stages.fine_depth(fast, process)]),
         cure_and_release(process),
-        StageTimer("verify", final_inspection(process)),
+        StageTimer("verify", final_inspection(process, A_PLANE_RADIUS_MM, A_PLANE_SAMPLES)),
     ]
 
 
 def measure_thickness(process: ProcessParams) -> Behaviour:
-    """A's thickness, as the cell measures it (`a/thickness_mm`)."""
-    return SeedBlackboard("NominalThickness", "a/thickness_mm", process.a_thickness_mm)
+    """A's thickness (`a/thickness_mm`), measured in the side views while A hovers over B (behaviors.thickness):
+    the depth target and the final inspection use it in place of the nominal one."""
+    return StageTimer("thickness", measure_a_thickness(process))
 
 
 def to_depth_point(process: ProcessParams) -> Behaviour:
-    """W1 carries the LTMI to B's floor point again; the reference and P2' on A, and the depth target from
-    A's measured thickness and the glue's shrinkage."""
+    """W1 carries the LTMI to B's floor point again, A still hovering: the reference, P2' on A, and the depth
+    target from A's measured thickness and the glue's shrinkage."""
     samples = process.ltmi_samples_reference
     return StageTimer("p2_measure", Sequence("MeasureP2Prime", memory=True, children=[
         stages.ltmi_point("MeasureBTopRefAgain", stages.same_place_as("b/top_ref_point"), "depth/top_ref_point",
