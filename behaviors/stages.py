@@ -16,6 +16,7 @@ from behaviors.glue import CheckCured, CureGlue, EnsureVacuumOn, ReleaseVacuum
 from behaviors.imaging import GrabFrame
 from behaviors.leaf import CellLeaf
 from behaviors.ltmi import MeasureLtmiPoint, PointFn
+from behaviors.ltmi_guide import GuideView, guided_ltmi_point
 from behaviors.measure import (
     ComputeAttitudeTarget,
     FitACentre,
@@ -90,11 +91,15 @@ def measure_a_attitude(prep: Preparation, process: ProcessParams) -> Behaviour:
         Autofocus("FocusA", lambda leaf: prep.a_top_z_mm, "a/focus_z_mm",
                   half_range_mm=process.a_focus_half_range_mm, step_mm=process.focus_step_mm),
         GrabFrame("GrabA", "c1", "top/frame"),
+        RecordPosition("RememberViewA", "w1", "w1/view_a"),
         MeasureCircle("FindACentre", "top/frame", (0.85 * r_in, 1.15 * r_in), "a/center_px_stage1", "a/center_mm"),
     ]
+    # The LTMI guided by the top view to each point (behaviors.ltmi_guide), against A's rim in this frame.
+    view = GuideView("a/center_mm", "top/frame", "w1/view_a", (r_in, process.a_outer_radius_mm))
     for i in (1, 2, 3):
-        children.append(ltmi_point(f"MeasureP{i}", guide_point("a/center_mm", i, process.guide_distance_mm),
-                              f"a/p{i}", ("a/center_mm",), process.ltmi_retries, process.ltmi_samples_attitude))
+        children.append(guided_ltmi_point(f"MeasureP{i}", guide_point("a/center_mm", i, process.guide_distance_mm),
+                                          f"a/p{i}", ("a/center_mm",), process.ltmi_retries,
+                                          process.ltmi_samples_attitude, view))
     children += [ComputeAttitudeTarget("AttitudeTarget"), ComputeAPlane("APlane")]
     return StageTimer("attitude_measure", Sequence("MeasureA", memory=True, children=children))
 
@@ -130,8 +135,11 @@ def measure_b(prep: Preparation, process: ProcessParams) -> Behaviour:
         RecordPosition("RememberViewB", "w1", "w1/view_b"),
         GrabFrame("GrabB", "c1", "top/frame"),
         MeasureCircle("FindBCentre", "top/frame", radius, "b/center_px", "b/center_mm"),
-        ltmi_point("MeasureBFloor", guide_point("b/center_mm", 2, process.depth_guide_distance_mm), "b/floor_point",
-              ("b/center_mm",), process.ltmi_retries, process.ltmi_samples_depth),
+        # Guided by the top view against B's hole rim in this frame (behaviors.ltmi_guide), as the paper does.
+        guided_ltmi_point("MeasureBFloor", guide_point("b/center_mm", 2, process.depth_guide_distance_mm),
+                          "b/floor_point", ("b/center_mm",), process.ltmi_retries, process.ltmi_samples_depth,
+                          GuideView("b/center_mm", "top/frame", "w1/view_b",
+                                    (r_hole, process.b_counterbore_radius_mm))),
         ComputeBFloor("BFloor"),
         ltmi_point("MeasureBTopRef", top_reference_point, "b/top_ref_point", ("b/center_mm",), process.ltmi_retries,
               process.ltmi_samples_depth),
@@ -227,13 +235,20 @@ def p2_prime_point(leaf: CellLeaf, attempt: int) -> tuple[float, float]:
 
 
 def measure_p2_prime(process: ProcessParams) -> Behaviour:
-    """Stage II: LTMI on A's upper surface at P2' (next to B's floor point) and the depth target."""
-    point = p2_prime_point
+    """Stage II: LTMI on A's upper surface at P2' (next to B's floor point) and the depth target.
+
+    The top view, still over A in B, takes a frame first; the LTMI is then guided by it to P2' against A's
+    hole rim (behaviors.ltmi_guide), as the paper does before the depth alignment.
+    """
+    view = GuideView("b/center_mm", "top/p2_frame", "w1/view_p2",
+                     (process.a_inner_radius_mm, process.a_outer_radius_mm))
     return StageTimer("p2_measure", Sequence("MeasureP2Prime", memory=True, children=[
+        GrabFrame("GrabP2View", "c1", "top/p2_frame"),
+        RecordPosition("RememberP2View", "w1", "w1/view_p2"),
         ltmi_point("MeasureBTopRefAgain", same_place_as("b/top_ref_point"), "depth/top_ref_point",
               ("b/top_ref_point",), process.ltmi_retries, process.ltmi_samples_depth),
-        ltmi_point("MeasureP2Prime", point, "depth/a_point", ("b/floor_point", "b/center_mm"), process.ltmi_retries,
-              process.ltmi_samples_depth),
+        guided_ltmi_point("MeasureP2Prime", p2_prime_point, "depth/a_point", ("b/floor_point", "b/center_mm"),
+                          process.ltmi_retries, process.ltmi_samples_depth, view),
         ComputeDepthTarget("DepthTarget"),
     ]))
 

@@ -182,7 +182,7 @@ class SimCell:
         # C1 shakes with W1: the parts as seen from it (their vibration minus W1's) shift in the frame.
         a, b = self.world.seen_poses("w1")
         return self._top.render((w1["x"], w1["y"], w1["z"]), a, b, self.trial.stains, cond,
-                                self._camera_rng["c1"])
+                                self._camera_rng["c1"], laser=self.ltmi.laser_spot())
 
     def _render_side(self, name: str) -> np.ndarray:
         self.world.sync()

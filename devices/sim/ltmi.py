@@ -15,6 +15,8 @@ import numpy as np
 from devices.clock import NS_PER_S, Clock
 from devices.protocols import DeviceError, LtmiReading
 from devices.sim.config import LtmiConfig, SimConfig
+from devices.sim.error_budget import LtmiErrors
+from devices.sim.laser_spot import LaserSpot
 from devices.sim.ltmi_model import LtmiErrorModel, paper_ltmi_errors
 from devices.sim.stages import SimStage
 from devices.sim.trial import Stain
@@ -125,6 +127,19 @@ class SimLtmi:
         """Where the laser spot truly is now (world x, y in mm)."""
         w1 = self._w1.true_position()
         return w1["x"] + self._cfg.offset_mm[0], w1["y"] + self._cfg.offset_mm[1]
+
+    def laser_spot(self) -> LaserSpot | None:
+        """Truth: the laser's spot now, on the topmost surface under its centre (None over no surface), for
+        the cameras to draw. Its size is the paper world's spot (the ideal world's reading is a point, but its
+        light still makes a spot of the sensor's default size). Draws nothing from any stream."""
+        self._world.sync()
+        x, y = self.spot_mm()
+        hit = self._world.surface_under(x, y)
+        if hit is None:
+            return None
+        diameter = (self._errors.table.spot_diameter_um if self._errors is not None
+                    else LtmiErrors().spot_diameter_um)
+        return LaserSpot(x, y, hit[0], hit[1], diameter)
 
     def _measure(self, noise_um: float) -> tuple[float | None, str]:
         self._world.sync()

@@ -202,6 +202,22 @@ def paint_spot_on_ring(
     block += alpha * (np.float32(level) - block)
 
 
+def paint_gaussian_spot(img: np.ndarray, u: float, v: float, sigma_px: float, peak_level: float) -> None:
+    """Add a Gaussian of `peak_level` grey levels at its centre (u, v) px and `sigma_px` to `img` in place (a
+    light source on the scene, such as the LTMI's laser spot: added to what is there, not composited over it).
+    Only the pixels within 4 sigma are touched; a spot wholly outside the image changes nothing."""
+    rows, cols = img.shape
+    reach = 4.0 * sigma_px + 1.0
+    top, bottom = max(0, math.floor(v - reach)), min(rows, math.ceil(v + reach) + 1)
+    left, right = max(0, math.floor(u - reach)), min(cols, math.ceil(u + reach) + 1)
+    if top >= bottom or left >= right:
+        return
+    dv = np.arange(top, bottom, dtype=np.float32) - np.float32(v)
+    du = np.arange(left, right, dtype=np.float32) - np.float32(u)
+    k = np.float32(-0.5 / (sigma_px * sigma_px))
+    img[top:bottom, left:right] += np.float32(peak_level) * np.exp(k * (dv[:, None] ** 2 + du[None, :] ** 2))
+
+
 def paint_half_plane(
     img: np.ndarray, u0: float, v0: float, angle_rad: float, sigma_px: float, level: float
 ) -> None:

@@ -8,7 +8,8 @@ telecentric calibration, the calibration ball's.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import math
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -17,10 +18,12 @@ from devices.sim.config import PartsConfig, StainConfig, TopCameraConfig
 from devices.sim.frame_conditions import FrameConditions
 from devices.sim.geometry import Pose
 from devices.sim.imaging import ImagingTrial
+from devices.sim.laser_spot import PEAK_LEVEL_ON_A, LaserSpot
 from devices.sim.render import (
     NoiseBank,
     finish,
     illumination_field,
+    paint_gaussian_spot,
     paint_ring,
     paint_spot_on_ring,
 )
@@ -47,7 +50,9 @@ def defocus_sigma_px(cfg: TopCameraConfig, dz_um: float) -> float:
 
 
 class TopView:
-    """Renders C1 frames: B's top (its outer disc), counterbore floor and hole, then A's ring and stains.
+    """Renders C1 frames: B's top (its outer disc), counterbore floor and hole, then A's ring and stains, and
+    the LTMI's laser spot when it falls inside the field (in this cell's geometry it never does: see
+    devices.sim.laser_spot).
 
     Args:
         imaging: the trial's imaging errors (paper world: textured faces, uneven and drifting light, each
@@ -98,6 +103,22 @@ class TopView:
                 placed(s_floor, cfg.b_floor_level, b_shifted),
                 placed(s_a, cfg.a_level, a_anchor))
 
+    def _paint_laser(self, img: np.ndarray, laser: LaserSpot, px: Callable[[np.ndarray], tuple[float, float]],
+                     sigma: Callable[[np.ndarray], float]) -> None:
+        """Add the laser's spot: a Gaussian of its own size widened by the lit surface's defocus (and the
+        pixel's area), with the light of a focused spot on A's face spread over it, scaled by the lit
+        surface's brightness against A's. The ring light's level does not dim it (its own source)."""
+        cfg = self._cfg
+        centre = np.array([laser.x_mm, laser.y_mm, laser.z_mm])
+        u, v = px(centre)
+        own_px = laser.diameter_um / 4.0 / cfg.um_per_px
+        width_px = math.sqrt(own_px * own_px + sigma(centre) ** 2 + 1.0 / 12.0)
+        focused_px = math.sqrt(own_px * own_px + cfg.sigma_in_focus_px ** 2 + 1.0 / 12.0)
+        levels = {"a_upper": cfg.a_level, "b_floor": cfg.b_floor_level, "b_top": cfg.b_top_level}
+        reflectance = levels.get(laser.surface, cfg.background_level) / cfg.a_level
+        peak = PEAK_LEVEL_ON_A * reflectance * (focused_px / width_px) ** 2
+        paint_gaussian_spot(img, u, v, width_px, peak)
+
     def _light_drift(self) -> float:
         if self._imaging is None or self._clock is None:
             return 1.0
@@ -111,8 +132,10 @@ class TopView:
         stains: Sequence[Stain],
         cond: FrameConditions,
         rng: np.random.Generator,
+        laser: LaserSpot | None = None,
     ) -> np.ndarray:
-        """One (rows, cols) uint8 frame with C1 at world `w1_mm` = (x, y, z) and the parts at their poses."""
+        """One (rows, cols) uint8 frame with C1 at world `w1_mm` = (x, y, z) and the parts at their poses;
+        `laser`: the LTMI's spot where it truly is (None: over no surface, nothing lit)."""
         cfg, parts = self._cfg, self._parts
         rows, cols = cfg.shape
         mm_per_px = cfg.um_per_px / 1000.0
@@ -149,6 +172,8 @@ class TopView:
                 soft = self._stain_softness * radius
                 level = levels[i] if i < len(levels) else self._stain_level
                 paint_spot_on_ring(img, (su, sv, radius, soft), (au, av, r_out, r_in), s_a, level * k)
+        if laser is not None:
+            self._paint_laser(img, laser, px, sigma)
         return finish(img, self._illumination, self._noise.sample(rng, cfg.noise_sigma_levels))
 
 
