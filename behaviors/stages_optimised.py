@@ -31,7 +31,7 @@ from behaviors.measure import ComputeAttitudeTarget
 from behaviors.motion import MoveStage, move_by
 from behaviors.params import ControlParams, ProcessParams, ServoParams
 from behaviors.planning import ComputeAPlane, ComputeBFloor, ComputeDepthTarget, RecordPosition
-from behaviors.thickness import measure_a_thickness
+from behaviors.thickness import FocusSideViewsOnA, measure_a_thickness
 from behaviors.timing import StageTimer
 from perception.attitude import guide_points_mm
 from perception.calibration import CellCalibration
@@ -222,6 +222,8 @@ def coarse_to_hover(process: ProcessParams, cal: CellCalibration) -> Behaviour:
         MoveStage("CoarseXYZ", "w4", target, reads=("a/center_mm", "b/center_mm", "a/top_center_z_mm",
                                                   "b/floor_center_z_mm")),
         MoveStage("FocusOnA", "w1", lambda leaf: {"z": hover_top_z(leaf)}, reads=("b/floor_center_z_mm",)),
+        # The side lenses travel to where A will hover meanwhile, for its thickness (behaviors.thickness).
+        FocusSideViewsOnA("FocusSideViewsOnA", "b/center_mm"),
     ]))
 
 
@@ -266,9 +268,10 @@ def optimised_assembly(prep: Preparation, process: ProcessParams, control: Contr
 
 
 def measure_thickness(process: ProcessParams) -> Behaviour:
-    """A's thickness (`a/thickness_mm`), measured in the side views while A hovers over B (behaviors.thickness):
-    the depth target and the final inspection use it in place of the nominal one."""
-    return StageTimer("thickness", measure_a_thickness(process))
+    """A's thickness (`a/thickness_mm`), measured in the side views while A hovers over B (behaviors.thickness;
+    their lenses were refocused on A during the coarse move): the depth target and the final inspection use it
+    in place of the nominal one."""
+    return StageTimer("thickness", measure_a_thickness(process, focus=False))
 
 
 def to_depth_point(process: ProcessParams) -> Behaviour:

@@ -213,13 +213,14 @@ class MeasureAThickness(JudgingLeaf):
         return Status.SUCCESS
 
 
-def measure_a_thickness(process: ProcessParams, centre_key: str = "b/center_mm") -> Behaviour:
+def measure_a_thickness(process: ProcessParams, centre_key: str = "b/center_mm", focus: bool = True) -> Behaviour:
     """A's thickness while it hovers over B: the front and side views refocused on A (W2, W3; A's centre
-    expected at world x-y `centre_key`, where the coarse alignment brought it), THICKNESS_FRAMES exposures of
-    each averaged, measured and combined into `a/thickness_mm` (mm). `process` gives A's nominal size."""
+    expected at world x-y `centre_key`, where the coarse alignment brought it; `focus` False when a leaf
+    before has done so), THICKNESS_FRAMES exposures of each averaged, measured and combined into
+    `a/thickness_mm` (mm). `process` gives A's nominal size."""
     del process  # the leaves read it from their context at run time, as `cell reperceive` gives it them
     return Sequence("ThicknessOfA", memory=True, children=[
-        FocusSideViewsOnA("FocusSideViewsOnA", centre_key),
+        *([FocusSideViewsOnA("FocusSideViewsOnA", centre_key)] if focus else []),
         Parallel("GrabFrontSideOfA", policy=ParallelPolicy.SuccessOnAll(), children=[
             GrabFrame("GrabFrontOfA", "c2", "front/frame", average_frames=THICKNESS_FRAMES),
             GrabFrame("GrabSideOfA", "c3", "side/frame", average_frames=THICKNESS_FRAMES)]),
