@@ -253,14 +253,20 @@ def measure_p2_prime(process: ProcessParams) -> Behaviour:
     ]))
 
 
-def fine_depth(control: ControlParams, process: ProcessParams) -> Behaviour:
-    """Stage II, fine depth: controller III (eq 22) on the LTMI height of A, no overshoot into contact."""
+PAPER_DEPTH_SAMPLES = 1
+"""LTMI readings per period of the paper profile's depth servo: one 0.2 s reading fits Table I's 1.1 s period
+with W4's step (five, as the optimised profile averages, overran it to ~1.2 s)."""
+
+
+def fine_depth(control: ControlParams, process: ProcessParams, samples: int | None = None) -> Behaviour:
+    """Stage II, fine depth: controller III (eq 22) on the LTMI height of A, no overshoot into contact;
+    `samples` LTMI readings averaged per period (default `process.ltmi_samples_depth`)."""
     servo = pid_servo("depth", control.depth, "um")
 
     period = Sequence("DepthPeriod", memory=True, children=[
         WaitPeriod("DepthTick", servo),
         ltmi_point("ReadDepth", same_place_as("depth/point_xy"), "depth/a_point", ("depth/point_xy",),
-                   process.ltmi_retries, process.ltmi_samples_depth),
+                   process.ltmi_retries, process.ltmi_samples_depth if samples is None else samples),
         DepthStep("DepthStep", servo)])
     loop = ServoLoop("DepthServo", period, servo)
     return StageTimer("fine_depth", Retry("Retry[DepthServo]", loop, process.servo_retries))

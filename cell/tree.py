@@ -44,7 +44,7 @@ def assembly_tree(prep: Preparation, process: ProcessParams, control: ControlPar
             stages.refocus(process),
             stages.fine_centre(control, process, cal),
             stages.measure_p2_prime(process),
-            stages.fine_depth(control, process),
+            stages.fine_depth(control, process, samples=stages.PAPER_DEPTH_SAMPLES),
         ]),
         stages.cure_and_release(process),
         stages.verify(process),
