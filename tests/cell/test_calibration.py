@@ -108,10 +108,12 @@ def test_ideal_world_assembles_as_before_with_the_ltmi_mounted_as_built(tmp_path
     """The only change to the world is the LTMI's as-built offset, and the calibration measures it: the
     ideal world's seed-1 assembly ends with the very truth it had with the drawing's offset and the
     drawing's calibration (depth 0.1338200757372494 um; centre 0.6229967198619805 um since the referee measures
-    it from B's hole axis, f2d40bb: it was 0.6959740659315529 um as the x-y distance of the centres)."""
+    it from B's hole axis, f2d40bb: it was 0.6959740659315529 um as the x-y distance of the centres). Re-pinned
+    for the controller of issue #12 (B trimmed by the LTMI, A's thickness measured, derived settle rules),
+    which ends this run at a centre of 0.7655437522748313 um and a depth of -0.11846291662679143 um."""
     config = CellConfig.model_validate({"sim": IDEAL})
     result = Run(config, 1, tmp_path / "run.mcap", calibration=MEASURED).execute()
     assert result.outcome == "success"
     assert result.truth is not None
-    assert result.truth["center_um"] == 0.6229967198619805
-    assert result.truth["depth_um"] == 0.1338200757372494
+    assert result.truth["center_um"] == 0.7655437522748313
+    assert result.truth["depth_um"] == -0.11846291662679143
