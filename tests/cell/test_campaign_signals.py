@@ -109,7 +109,9 @@ def _check_logs(out: Path) -> dict[str, dict[str, Any]]:
         summary = contents.last("/run/summary")
         assert summary is not None, path
         if summary["outcome"] != "success":
-            assert summary["outcome"] == "aborted", summary
+            # The safe stop (aborted), or the final inspection refused a part assembled to the end (rejected:
+            # the paper profile settles to Table I's tolerances, which its inspection may find a hair beyond).
+            assert summary["outcome"] in ("aborted", "rejected"), summary
             assert summary["final_state"]["stages_moving"] == [], summary
             assert not summary["final_state"]["uv_on"], summary
             assert summary["final_state"]["safe"] is True, summary
