@@ -9,9 +9,23 @@ from py_trees.common import Status
 
 from behaviors.geometry import ltmi_w1_target_mm
 from behaviors.leaf import CellLeaf
-from devices.protocols import DeviceError
+from devices.protocols import DeviceError, LtmiReading
 
 PointFn = Callable[[CellLeaf, int], tuple[float, float]]
+
+
+def poll_ltmi(leaf: CellLeaf, triggered: bool) -> tuple[bool, LtmiReading | None]:
+    """One tick of taking a reading once W1 has stopped: (triggered now, the reading or None while waiting).
+    Triggers the LTMI on the first tick W1 is still, and returns the reading once it is ready."""
+    ltmi = leaf.ctx.devices.ltmi
+    if leaf.ctx.devices.w1.is_moving():
+        return triggered, None
+    if not triggered:
+        ltmi.trigger()
+        return True, None
+    if not ltmi.reading_ready():
+        return True, None
+    return True, ltmi.read()
 
 
 class MeasureLtmiPoint(CellLeaf):
@@ -43,15 +57,9 @@ class MeasureLtmiPoint(CellLeaf):
 
     def update(self) -> Status:
         ltmi = self.ctx.devices.ltmi
-        if self.ctx.devices.w1.is_moving():
+        self._triggered, reading = poll_ltmi(self, self._triggered)
+        if reading is None:
             return Status.RUNNING
-        if not self._triggered:
-            ltmi.trigger()
-            self._triggered = True
-            return Status.RUNNING
-        if not ltmi.reading_ready():
-            return Status.RUNNING
-        reading = ltmi.read()
         w1 = self.ctx.devices.w1.position()
         dx, dy = self.ctx.calibration.ltmi_offset_mm
         self.ctx.emit("/device", {"device": "ltmi", "command": "reading",

@@ -44,7 +44,7 @@ from py_trees.decorators import Retry
 from behaviors.edge_search import NO_EDGE, NO_FACE, EdgeSearch, spot_edge_inset_um
 from behaviors.geometry import ltmi_w1_target_mm, roi_around, top_px_to_world_mm, world_to_top_px
 from behaviors.leaf import CellLeaf
-from behaviors.ltmi import MeasureLtmiPoint, PointFn
+from behaviors.ltmi import MeasureLtmiPoint, PointFn, poll_ltmi
 from devices.protocols import DeviceError, Frame, LtmiReading
 from perception.errors import PerceptionError
 from perception.ray_edge import edge_along_ray
@@ -201,16 +201,10 @@ class RegisterSpot(CellLeaf):
         self._go(self._search.position_um)
 
     def update(self) -> Status:
-        ltmi = self.ctx.devices.ltmi
-        if self.ctx.devices.w1.is_moving():
+        self._triggered, reading = poll_ltmi(self, self._triggered)
+        if reading is None:
             return Status.RUNNING
-        if not self._triggered:
-            ltmi.trigger()
-            self._triggered = True
-            return Status.RUNNING
-        if not ltmi.reading_ready():
-            return Status.RUNNING
-        self._search.report(self._on_face(ltmi.read()))
+        self._search.report(self._on_face(reading))
         if self._search.done:
             return self._finish()
         self._go(self._search.position_um)

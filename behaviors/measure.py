@@ -61,6 +61,21 @@ class JudgingLeaf(CellLeaf):
     def _log(self, judgement: Judgement) -> None:
         self.perception(judgement.kind, judgement.ok, judgement.reason, judgement.result, judgement.quality)
 
+    def judge_views(self, keys: tuple[str, ...]) -> list[tuple[Frame, Judgement]] | None:
+        """Judge the frame at each blackboard key; at the first one refused, log it, keep the frame, record the
+        failure (its reason, the camera named) and return None."""
+        judged = []
+        for key in keys:
+            frame: Frame = self.get(key)
+            judgement = self.judge(frame.image, self.ctx.calibration, self.ctx.process)
+            if not judgement.ok:
+                self._log(judgement)
+                self.keep_frame(frame, judgement.reason)
+                self.fail(judgement.reason, f"{frame.camera}: {judgement.message}")
+                return None
+            judged.append((frame, judgement))
+        return judged
+
 
 class MeasureCircle(JudgingLeaf):
     """Fit the circle of radius in `radius_mm` (min, max) in the top-view frame at `frame_key`.
@@ -263,13 +278,10 @@ class MeasureBAttitude(JudgingLeaf):
 
     def update(self) -> Status:
         phis, quality = [], []
-        for key in ("front/frame", "side/frame"):
-            frame: Frame = self.get(key)
-            judgement = self.judge(frame.image, self.ctx.calibration, self.ctx.process)
-            if not judgement.ok:
-                self._log(judgement)
-                self.keep_frame(frame, judgement.reason)
-                return self.fail(judgement.reason, f"{frame.camera}: {judgement.message}")
+        judged = self.judge_views(("front/frame", "side/frame"))
+        if judged is None:
+            return Status.FAILURE
+        for frame, judgement in judged:
             rows, cols = frame.image.shape
             edge_v = int(judgement.result["offset_px"])
             band = (0, max(0, edge_v - EDGE_BAND_PX), cols, min(rows, edge_v + EDGE_BAND_PX))

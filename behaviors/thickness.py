@@ -189,13 +189,10 @@ class MeasureAThickness(JudgingLeaf):
     def update(self) -> Status:
         views: list[tuple[float, float]] = []
         per_view: dict[str, Any] = {}
-        for key in self.keys:
-            frame: Frame = self.get(key)
-            judgement = self.judge(frame.image, self.ctx.calibration, self.ctx.process)
-            if not judgement.ok:
-                self._log(judgement)
-                self.keep_frame(frame, judgement.reason)
-                return self.fail(judgement.reason, f"{frame.camera}: {judgement.message}")
+        judged = self.judge_views(tuple(self.keys))
+        if judged is None:
+            return Status.FAILURE
+        for frame, judgement in judged:
             scale = self._um_per_px(frame.camera)
             views.append((judgement.result["thickness_px"] * scale, judgement.result["thickness_sigma_px"] * scale))
             per_view[frame.camera] = {**judgement.result, **judgement.quality, "thickness_um": views[-1][0],
