@@ -391,7 +391,7 @@ class World:
             self._a_slip_mm = self._a_slip_mm + b1.normal * pen
 
     def _check_step(self, stage: SimStage, a_now: np.ndarray, a_goal: np.ndarray, b: Pose,
-                    b_top_z: float) -> None:
+                    b_top_z: float, offset: np.ndarray) -> None:
         """Refuse (InterlockError "step_too_large") a W4 command that, near contact, travels further than one
         servo period's step: lowering A by more than `interlock_max_step_mm` within `interlock_step_zone_mm`
         of B's counterbore floor, or moving A that far in x-y while A is inside B's counterbore.
@@ -399,7 +399,7 @@ class World:
         The travel is counted from the higher of where A is and where the last command sends it, so that a
         stage still on its way down cannot be chained into one long plunge."""
         m = self._cfg.machine
-        last = self._held_origin(self._w4_vector(stage.target()))
+        last = self._held_origin(self._w4_vector(stage.target()) + offset)  # where the last command truly sends A
 
         def gap_mm(point: np.ndarray) -> float:
             return float(np.dot(b.normal, point - b.origin_mm))
@@ -445,7 +445,11 @@ class World:
         m = self._cfg.machine
         self.sync()
         current = self._w4_vector(stage.true_position())
-        goal = self._w4_vector(target)
+        # A command moves the stage by the target less where it reports itself; A truly goes that far from
+        # where it truly is. (Comparing the commanded target with the true position instead would count
+        # the stage's own errors, its crosstalk and backlash, as travel: a z-only lift became "x-y travel".)
+        offset = current - self._w4_vector(stage.position())
+        goal = self._w4_vector(target) + offset
         a_now, a_goal = self._held_origin(current), self._held_origin(goal)
         b = self.b_pose()
         b_top_z = float((b.origin_mm + self._parts.b_counterbore_depth_mm * b.normal)[2])
@@ -459,4 +463,4 @@ class World:
                 f"while A is {max(off_now, off_goal) * 1000:.0f} um off B's centre in x-y "
                 f"(limit {m.interlock_xy_tolerance_mm * 1000:.0f} um): align x-y first",
             )
-        self._check_step(stage, a_now, a_goal, b, b_top_z)
+        self._check_step(stage, a_now, a_goal, b, b_top_z, offset)
