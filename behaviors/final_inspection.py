@@ -15,12 +15,11 @@ from py_trees.common import Status
 from py_trees.composites import Selector, Sequence
 
 from behaviors.b_plane import b_top_point
-from behaviors.focus import Autofocus
 from behaviors.imaging import GrabFrame
 from behaviors.leaf import CellLeaf
 from behaviors.ltmi import PointFn
 from behaviors.measure import FitACentre, MatchACentre
-from behaviors.motion import MoveStage, from_blackboard
+from behaviors.motion import MoveStage
 from behaviors.params import ProcessParams
 from behaviors.planning import centre_error_um, plane_z_mm
 from behaviors.stages import guide_point, ltmi_point
@@ -74,7 +73,7 @@ class ComputeFinalPlanes(CellLeaf):
         super().__init__(name, reads=("final/a_p1", "final/a_p2", "final/a_p3", "final/b_p1", "final/b_p2",
                                       "final/b_p3", "b/floor_point", "b/top_ref_point", "b/center_mm",
                                       "a/thickness_mm"),
-                         writes=("final/depth_um", "final/attitude_deg", "final/a_normal"))
+                         writes=("final/depth_um", "final/attitude_deg", "final/a_normal", "final/a_top_z_mm"))
 
     def update(self) -> Status:
         n_a = attitude.normal_from_points(*(np.asarray(self.get(f"final/a_p{i}")) for i in (1, 2, 3)))
@@ -91,6 +90,7 @@ class ComputeFinalPlanes(CellLeaf):
         self.set("final/depth_um", float(depth_um))
         self.set("final/attitude_deg", float(attitude_deg))
         self.set("final/a_normal", tuple(float(c) for c in n_a))
+        self.set("final/a_top_z_mm", float(a_top_mm))
         self.perception("final_planes", True, "", {"depth_um": depth_um, "attitude_deg": attitude_deg,
                                                    "a_normal": list(n_a), "b_normal": list(n_b),
                                                    "reference_shift_um": shift_mm * 1000.0}, {})
@@ -118,10 +118,15 @@ class RecordFinalMeasured(CellLeaf):
         return Status.SUCCESS
 
 
+def _view_result(leaf: CellLeaf) -> dict[str, float]:
+    view = leaf.get("w1/view_b")
+    return {"x": float(view["x"]), "y": float(view["y"]), "z": float(leaf.get("final/a_top_z_mm"))}
+
+
 def final_inspection(process: ProcessParams, a_radius_mm: float, a_samples: int) -> Behaviour:
     """After the release: LTMI on A's upper surface (P1..P3 at `a_radius_mm` round B's centre, where A now is,
     `a_samples` readings each: the nearer A's rim, the less A's bow lifts them) and on B's top, then the top
-    view over B for A's centre, from frames averaged."""
+    view over B, focused on A's upper surface from the LTMI's height, for A's centre, from frames averaged."""
     samples = process.ltmi_samples_depth
     points: list[Behaviour] = [
         ltmi_point(f"FinalA{i}", guide_point("b/center_mm", i, a_radius_mm), f"final/a_p{i}",
@@ -130,9 +135,9 @@ def final_inspection(process: ProcessParams, a_radius_mm: float, a_samples: int)
                           samples) for i in (1, 2, 3)]
     return Sequence("FinalInspection", memory=True, children=[
         *points, ComputeFinalPlanes("FinalPlanes"),
-        MoveStage("ViewResult", "w1", from_blackboard("w1/view_b"), reads=("w1/view_b",)),
-        Autofocus("FocusResult", lambda leaf: float(leaf.ctx.devices.w1.position()["z"]), "final/focus_z_mm",
-                  half_range_mm=0.08, step_mm=0.02, min_contrast=1.1),
+        # The top view over B, its focal plane (W1's z) on A's upper surface as the LTMI just measured it: no
+        # focus sweep (whose contrast curve a textured, unevenly lit scene can leave too flat to trust).
+        MoveStage("ViewResult", "w1", _view_result, reads=("w1/view_b", "final/a_top_z_mm")),
         GrabFrame("GrabResult", "c1", "top/frame", average_frames=RESULT_FRAMES),
         Selector("MeasureResult", memory=True, children=[MatchACentre("MatchResult"), FitACentre("FitResult")]),
         RecordFinalMeasured("RecordMeasured"),
