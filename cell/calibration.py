@@ -24,6 +24,7 @@ import numpy as np
 from behaviors.context import Preparation
 from behaviors.params import ProcessParams
 from cell.design_values import C1_DESIGN_UM_PER_PX, LTMI_DESIGN_OFFSET_MM, LTMI_MOUNT_TOLERANCE_MM
+from cell.errors import CalibrationStepError
 from cell.j1_calibration import J1Steps, edge_on_phis_deg, measure_j1
 from cell.procedures import autofocus, grab, move, read_height_mm
 from devices.clock import Clock
@@ -38,12 +39,8 @@ log = logging.getLogger(__name__)
 Progress = Callable[[str], object]
 
 
-class LtmiOffsetError(RuntimeError):
+class LtmiOffsetError(CalibrationStepError):
     """The LTMI's view of B's hole did not bracket its edges; `reason` is a short token."""
-
-    def __init__(self, reason: str, detail: str) -> None:
-        self.reason = reason
-        super().__init__(f"{reason}: {detail}")
 
 
 @dataclass(frozen=True)

@@ -35,6 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from cell.design_values import J1_DESIGN, J1_DESIGN_TOLERANCE, W5_TILT_TRAVEL_DEG
+from cell.errors import CalibrationStepError
 from cell.procedures import grab, move
 from devices.clock import Clock
 from devices.protocols import CellDevices
@@ -48,12 +49,8 @@ LEVEL_DEG = 90.0
 """phi of a level B in both views (eqs 6-7)."""
 
 
-class J1CalibrationError(RuntimeError):
+class J1CalibrationError(CalibrationStepError):
     """J1 could not be measured to be trusted; `reason` is a short token."""
-
-    def __init__(self, reason: str, detail: str) -> None:
-        self.reason = reason
-        super().__init__(f"{reason}: {detail}")
 
 
 @dataclass(frozen=True)

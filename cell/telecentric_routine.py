@@ -42,6 +42,7 @@ from typing import Literal
 import numpy as np
 
 from cell.design_values import PIXEL_DESIGN_TOLERANCE, SIDE_VIEW_DESIGN_UM_PER_PX
+from cell.errors import CalibrationStepError
 from cell.procedures import grab, move
 from devices.clock import Clock
 from devices.sim import SimCell
@@ -68,12 +69,8 @@ VIEW_AXES: dict[View, np.ndarray] = {
 }
 
 
-class BallCalibrationError(RuntimeError):
+class BallCalibrationError(CalibrationStepError):
     """The ball scene gave too few usable points or a fit too poor to trust; `reason` is a short token."""
-
-    def __init__(self, reason: str, detail: str) -> None:
-        self.reason = reason
-        super().__init__(f"{reason}: {detail}")
 
 
 @dataclass(frozen=True)
