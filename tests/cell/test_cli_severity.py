@@ -9,7 +9,7 @@ import pytest
 
 from cell.cli import build_parser
 from tests.cell.cli_helpers import assert_one_error_line, run_cell
-from tests.cell.worlds import ideal_calibrated_config_file, ideal_seed1_figures
+from tests.cell.worlds import ideal_calibrated_config_file, ideal_seed1_figures, seed1_figures
 
 
 @pytest.mark.parametrize("command", ["run", "campaign", "budget"])
@@ -33,13 +33,11 @@ def test_a_bad_severity_is_one_error_line(command: str, text: str, capsys: pytes
 
 
 def test_severity_on_the_ideal_world_changes_nothing(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    def run(args: list[str]) -> tuple[int, str, str]:
+        return run_cell(args, capsys)
+
     config = ideal_calibrated_config_file(tmp_path)
-    code, out, _ = run_cell(["run", "--seed", "1", "--json", "--severity", "3", "--config", str(config),
-                             "--out", str(tmp_path / "run.mcap")], capsys)
-    assert code == 0
-    result = json.loads(out)
-    assert (result["truth"]["center_um"], result["truth"]["depth_um"], result["sim_time_s"]) == \
-        ideal_seed1_figures(tmp_path, lambda args: run_cell(args, capsys))
+    assert seed1_figures(run, config, tmp_path / "run.mcap", "--severity", "3") == ideal_seed1_figures(tmp_path, run)
 
 
 def test_the_campaign_summary_records_the_severity(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

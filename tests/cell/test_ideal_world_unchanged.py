@@ -9,7 +9,6 @@ other device.
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
@@ -20,7 +19,7 @@ from devices.clock import SimClock
 from devices.sim import SimCell, SimConfig
 from devices.sim.error_budget import ERROR_SOURCES, ErrorSource
 from tests.cell.cli_helpers import run_cell
-from tests.cell.worlds import IDEAL_CALIBRATION, IDEAL_TOML, ideal_seed1_figures
+from tests.cell.worlds import IDEAL_CALIBRATION, IDEAL_TOML, ideal_seed1_figures, seed1_figures
 
 IDEAL = SimConfig(world="ideal")
 
@@ -92,9 +91,7 @@ def test_the_paper_world_at_severity_0_assembles_as_the_ideal_world(
     config = tmp_path / "paper.toml"
     config.write_text(f"[run]\ncalibration_file = {str(calibration)!r}\n", encoding="utf-8")
     assert IDEAL_TOML not in config.read_text(encoding="utf-8")
-    code, out, _ = run_cell(["run", "--seed", "1", "--json", "--severity", "0", "--config", str(config),
-                             "--out", str(tmp_path / "run.mcap")], capsys)
-    assert code == 0
-    result = json.loads(out)
-    assert (result["truth"]["center_um"], result["truth"]["depth_um"], result["sim_time_s"]) == \
-        ideal_seed1_figures(tmp_path, lambda args: run_cell(args, capsys))
+    def run(args: list[str]) -> tuple[int, str, str]:
+        return run_cell(args, capsys)
+
+    assert seed1_figures(run, config, tmp_path / "run.mcap", "--severity", "0") == ideal_seed1_figures(tmp_path, run)

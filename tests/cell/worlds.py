@@ -52,11 +52,19 @@ def ideal_calibrated_config_file(folder: Path) -> Path:
     return path
 
 
-def ideal_seed1_figures(folder: Path, run: Callable[[list[str]], tuple[int, str, str]]) -> tuple[float, float, float]:
-    """(true centre um, true depth um, sim time s) of `cell run --seed 1` on the ideal world with
-    IDEAL_CALIBRATION, run now through `run` (the controller changes; the ideal world does not)."""
-    config = ideal_calibrated_config_file(folder)
-    code, out, _ = run(["run", "--seed", "1", "--json", "--config", str(config), "--out", str(folder / "ideal.mcap")])
+Runner = Callable[[list[str]], tuple[int, str, str]]
+
+
+def seed1_figures(run: Runner, config: Path, out: Path, *extra: str) -> tuple[float, float, float]:
+    """(true centre um, true depth um, sim time s) of `cell run --seed 1 --config config --out out *extra`,
+    run through `run`, which must exit 0."""
+    code, text, _ = run(["run", "--seed", "1", "--json", "--config", str(config), "--out", str(out), *extra])
     assert code == 0
-    result = json.loads(out)
+    result = json.loads(text)
     return result["truth"]["center_um"], result["truth"]["depth_um"], result["sim_time_s"]
+
+
+def ideal_seed1_figures(folder: Path, run: Runner) -> tuple[float, float, float]:
+    """seed1_figures of the ideal world with IDEAL_CALIBRATION, run now (the controller changes; the ideal
+    world does not)."""
+    return seed1_figures(run, ideal_calibrated_config_file(folder), folder / "ideal.mcap")
