@@ -16,17 +16,19 @@ import pytest
 from cell.config import CellConfig
 from cell.run_log import partial_path
 from cell.runner import Run, run_assembly
+from devices.sim.error_budget import ERROR_SOURCES
 from logs.reader import read_log
 from tests.cell.worlds import IDEAL
 
+# The paper world without its vibration: the glue sets A where the relative vibration has it at the cure's
+# instant (bursts to ~1 um), and a pause moves that instant, which is physics, not supervision. Every other
+# source stays on (W4's drift during the holds included). Seed 4 on the ideal world.
+PAPER_WITHOUT_VIBRATION = CellConfig.model_validate(
+    {"sim": {"error_sources": [source for source in ERROR_SOURCES if source != "vibration"]}})
 
-# Seed 1 on the default (paper) world, seed 4 on the ideal world. On the paper world the glue sets A where
-# the relative vibration has it at the cure's instant (bursts to ~1 um) and W4 drifts while a pause holds it:
-# a pause moves the cure's instant, so the figures may move by that much; on the ideal world they may not.
-@pytest.mark.parametrize(("seed", "config", "centre_um", "depth_um"),
-                         [(1, CellConfig(), 1.2, 0.8), (4, IDEAL, 0.5, 0.6)], ids=["1", "4-ideal"])
-def test_twenty_pauses_change_nothing_but_time(seed: int, config: CellConfig, centre_um: float, depth_um: float,
-                                               tmp_path: Path) -> None:
+
+@pytest.mark.parametrize(("seed", "config"), [(1, PAPER_WITHOUT_VIBRATION), (4, IDEAL)], ids=["1", "4-ideal"])
+def test_twenty_pauses_change_nothing_but_time(seed: int, config: CellConfig, tmp_path: Path) -> None:
     plain = run_assembly(config, seed, tmp_path / "plain.mcap")
     rng = random.Random(seed)
     pauses = sorted((rng.uniform(1.0, plain.sim_time_s - 5.0), rng.uniform(0.5, 8.0)) for _ in range(20))
@@ -34,8 +36,8 @@ def test_twenty_pauses_change_nothing_but_time(seed: int, config: CellConfig, ce
     assert paused.outcome == plain.outcome == "success"
     assert paused.truth is not None
     assert plain.truth is not None
-    assert paused.truth["center_um"] == pytest.approx(plain.truth["center_um"], abs=centre_um)
-    assert paused.truth["depth_um"] == pytest.approx(plain.truth["depth_um"], abs=depth_um)
+    assert paused.truth["center_um"] == pytest.approx(plain.truth["center_um"], abs=0.5)
+    assert paused.truth["depth_um"] == pytest.approx(plain.truth["depth_um"], abs=0.6)
     assert paused.truth["attitude_deg"] == pytest.approx(plain.truth["attitude_deg"], abs=0.02)
     states = list(read_log(tmp_path / "paused.mcap").payloads("/cell/state"))
     assert sum(s["event"] == "pause" for s in states) == 20
